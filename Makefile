@@ -1,0 +1,50 @@
+# jointsom: `make demo` and `make test` are the two commands; both set up
+# .venv from nothing (python3 -m venv, pip, maturin) and build in release mode.
+
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+DEPS   := $(VENV)/.deps-stamp
+BENCH_DEPS := $(VENV)/.bench-stamp
+BUILD  := $(VENV)/.build-stamp
+RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml pyproject.toml
+export VIRTUAL_ENV := $(abspath $(VENV))
+export PATH := $(abspath $(VENV))/bin:$(PATH)
+
+.PHONY: demo test test-rust test-python bench build clean
+
+demo: $(BUILD)
+	$(VPY) -m jointsom reproduce --reps 10
+
+test: test-rust test-python
+
+test-rust:
+	cargo test -p jointsom-core --release
+
+test-python: $(BUILD)
+	$(VPY) -m pytest -q
+
+bench: $(BUILD) $(BENCH_DEPS)
+	cargo bench -p jointsom-core --bench som
+	$(VPY) benchmarks/bench_foundation.py
+
+build: $(BUILD)
+
+$(VPY):
+	$(PYTHON) -m venv $(VENV)
+
+$(DEPS): requirements-dev.txt | $(VPY)
+	$(VPY) -m pip install --quiet --upgrade pip
+	$(VPY) -m pip install --quiet -r requirements-dev.txt
+	touch $@
+
+$(BENCH_DEPS): requirements-bench.txt $(DEPS)
+	$(VPY) -m pip install --quiet -r requirements-bench.txt
+	touch $@
+
+$(BUILD): $(DEPS) $(RUST_SOURCES) $(shell find python -name '*.py')
+	$(VENV)/bin/maturin develop --release --quiet
+	touch $@
+
+clean:
+	rm -rf $(VENV) target

@@ -1,0 +1,49 @@
+//! Criterion benches of the core kernels on the paper's headline setting:
+//! 5000 cone quaternions (90 degrees about +x), a 30 x 30 map.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::quat::{Quat, Vec3};
+use jointsom_core::som::{train, SignMode, SomParams};
+use std::hint::black_box;
+
+/// Deterministic cone samples (a golden-angle spiral on the cap), so the
+/// bench needs no RNG of its own.
+fn cone_quats(n: usize, max_deg: f64) -> Vec<Quat> {
+    let cos_max = max_deg.to_radians().cos();
+    (0..n)
+        .map(|i| {
+            let u = (i as f64 + 0.5) / n as f64;
+            let cx = 1.0 - u * (1.0 - cos_max);
+            let s = (1.0 - cx * cx).sqrt();
+            let phi = i as f64 * 2.399_963_229_728_653;
+            Quat::shortest_arc(Vec3::X, Vec3::new(cx, s * phi.cos(), s * phi.sin()))
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let data = cone_quats(5000, 90.0);
+    let params = SomParams::default();
+    let (som, _) = train(&params, &data, 0, &mut |_| true).unwrap();
+
+    c.bench_function("train_headline_to_convergence", |b| {
+        b.iter(|| train(&params, black_box(&data), 0, &mut |_| true).unwrap())
+    });
+    c.bench_function("winner_strict_900", |b| {
+        b.iter(|| som.winner(black_box(data[17]), SignMode::Strict))
+    });
+    c.bench_function("winner_nearest_900", |b| {
+        b.iter(|| som.winner(black_box(data[17]), SignMode::Nearest))
+    });
+    let cone = ConeConstraint::new(Vec3::X, 90f64.to_radians()).unwrap();
+    let far = Quat::from_axis_angle(Vec3::Z, 2.5);
+    c.bench_function("cone_correct_one", |b| b.iter(|| cone.correct(black_box(far))));
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10);
+    targets = bench
+}
+criterion_main!(benches);

@@ -1,0 +1,60 @@
+//! Slice versions of the rotation kernels, run in parallel on the current
+//! rayon pool. Results never depend on the thread count: each output row is
+//! computed from its input row alone.
+
+use crate::quat::{Quat, Vec3};
+use rayon::prelude::*;
+
+const MIN_CHUNK: usize = 2048;
+
+/// Applies `f` to every element of `a`, in parallel, keeping order.
+pub fn map<T: Sync, U: Send>(a: &[T], f: impl Fn(&T) -> U + Sync + Send) -> Vec<U> {
+    a.par_iter().with_min_len(MIN_CHUNK).map(f).collect()
+}
+
+/// Applies `f` to every pair `(a[i], b[i])`, in parallel, keeping order.
+///
+/// # Panics
+/// If the slices differ in length (callers check first).
+pub fn zip_map<T: Sync, S: Sync, U: Send>(
+    a: &[T],
+    b: &[S],
+    f: impl Fn(&T, &S) -> U + Sync + Send,
+) -> Vec<U> {
+    assert_eq!(a.len(), b.len(), "zip_map needs equal lengths");
+    a.par_iter()
+        .zip(b.par_iter())
+        .with_min_len(MIN_CHUNK)
+        .map(|(x, y)| f(x, y))
+        .collect()
+}
+
+/// Hamilton products `a[i] * b[i]`.
+pub fn multiply(a: &[Quat], b: &[Quat]) -> Vec<Quat> {
+    zip_map(a, b, |x, y| *x * *y)
+}
+
+/// `q[i]` applied to `v[i]` (active rotation).
+pub fn rotate(q: &[Quat], v: &[Vec3]) -> Vec<Vec3> {
+    zip_map(q, v, |q, v| q.rotate(*v))
+}
+
+/// The limb direction of each orientation: `axis` rotated by `q[i]`.
+pub fn limbs(q: &[Quat], axis: Vec3) -> Vec<Vec3> {
+    map(q, |q| q.rotate(axis))
+}
+
+/// Shortest-arc quaternions from `axis` to each unit limb direction.
+pub fn from_limbs(v: &[Vec3], axis: Vec3) -> Vec<Quat> {
+    map(v, |v| Quat::shortest_arc(axis, *v))
+}
+
+/// Rotation angles between `a[i]` and `b[i]`, radians in `[0, pi]`.
+pub fn angle_between(a: &[Quat], b: &[Quat]) -> Vec<f64> {
+    zip_map(a, b, |x, y| x.angle_to(*y))
+}
+
+/// Swing-twist splits about `axis`: `(swing, twist)` per row.
+pub fn swing_twist(q: &[Quat], axis: Vec3) -> (Vec<Quat>, Vec<Quat>) {
+    map(q, |q| q.swing_twist(axis)).into_iter().unzip()
+}

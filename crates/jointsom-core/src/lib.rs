@@ -1,0 +1,19 @@
+//! `jointsom-core`: quaternion self-organizing maps that learn the range of
+//! motion of an anatomical joint (Jenkins & Dacey), with the rotation math
+//! and exact constraints they are measured against.
+//!
+//! Quaternions are stored **scalar-last** `(x, y, z, w)`, use the Hamilton
+//! product and rotate actively; see [`quat`] for the full statement.
+//!
+//! * [`quat`]: [`quat::Quat`], [`quat::Vec3`] and rotation helpers.
+//! * [`som`]: the paper's Kohonen map, its training protocol and queries.
+//! * [`constraint`]: exact constraints (Lee's cone).
+//! * [`batch`]: the same operations over slices, in parallel.
+
+pub mod batch;
+pub mod constraint;
+pub mod error;
+pub mod quat;
+pub mod som;
+
+pub use error::{Error, Result};

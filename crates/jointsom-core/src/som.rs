@@ -1,0 +1,691 @@
+//! The paper's Kohonen self-organizing map over 4-vectors (quaternions).
+//!
+//! Protocol (Jenkins & Dacey, Table 1, as read in the project README):
+//!
+//! * a lattice of `rows x cols` (x `layers`, 1 for the paper's 2-D grid)
+//!   nodes, each with a 4-D weight vector drawn uniformly from
+//!   `(-init_range, init_range)`, not normalised;
+//! * one epoch presents every pattern once, in an order shuffled by the
+//!   seeded RNG;
+//! * the winner is the node with the smallest squared Euclidean distance
+//!   (ties: the lowest index);
+//! * every node whose Chebyshev lattice distance to the winner is at most
+//!   `floor(radius)` moves `w += lr * (x - w)`;
+//! * `lr` and `radius` follow the stepped [`Schedule`];
+//! * training stops after an epoch `t >= 1` in which no pattern's winner
+//!   differs from the previous epoch (converged), or after `max_epochs`.
+//!
+//! The map compares raw 4-vectors, so `q` and `-q` are different points to
+//! it. Queries choose with [`SignMode`] how to treat that.
+
+use crate::error::{invalid, Error, Result};
+use crate::quat::{check_all, Quat};
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+/// The shape of the map: `rows x cols x layers` nodes (layers = 1: 2-D).
+///
+/// Node `(r, c, l)` has index `(l * rows + r) * cols + c`, so a 2-D map is
+/// row-major.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Lattice {
+    pub rows: usize,
+    pub cols: usize,
+    pub layers: usize,
+}
+
+impl Lattice {
+    /// A 2-D lattice of `rows x cols` nodes.
+    pub const fn grid(rows: usize, cols: usize) -> Self {
+        Lattice { rows, cols, layers: 1 }
+    }
+
+    /// A 3-D lattice.
+    pub const fn cube(rows: usize, cols: usize, layers: usize) -> Self {
+        Lattice { rows, cols, layers }
+    }
+
+    /// The number of nodes.
+    pub fn len(&self) -> usize {
+        self.rows * self.cols * self.layers
+    }
+
+    /// Whether the lattice has no nodes (never true once checked).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The lattice coordinates `(row, col, layer)` of node `i`.
+    #[inline]
+    pub fn coords(&self, i: usize) -> (usize, usize, usize) {
+        let c = i % self.cols;
+        let rl = i / self.cols;
+        (rl % self.rows, c, rl / self.rows)
+    }
+
+    /// The Chebyshev (chessboard) distance between two nodes.
+    pub fn chebyshev(&self, a: usize, b: usize) -> usize {
+        let (ra, ca, la) = self.coords(a);
+        let (rb, cb, lb) = self.coords(b);
+        ra.abs_diff(rb).max(ca.abs_diff(cb)).max(la.abs_diff(lb))
+    }
+
+    /// Checks that every side is at least 1 and the node count fits `u32`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the side.
+    pub fn check(&self) -> Result<()> {
+        for (name, v) in [("rows", self.rows), ("cols", self.cols), ("layers", self.layers)] {
+            if v == 0 {
+                return Err(invalid(name, "an integer >= 1", v));
+            }
+        }
+        let n = self
+            .rows
+            .checked_mul(self.cols)
+            .and_then(|v| v.checked_mul(self.layers));
+        match n {
+            Some(n) if n <= u32::MAX as usize => Ok(()),
+            _ => Err(invalid(
+                "rows * cols * layers",
+                format!("at most {} nodes", u32::MAX),
+                format!("{} x {} x {}", self.rows, self.cols, self.layers),
+            )),
+        }
+    }
+}
+
+/// The stepped learning-rate and neighbourhood schedule of the paper's
+/// Table 1: at epoch `t`,
+/// `lr = max(lr_min, lr_initial * lr_factor^floor(t / lr_period))` and
+/// `radius = max(radius_min, radius_initial * radius_factor^floor(t / radius_period))`.
+/// The neighbourhood used is `floor(radius)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Schedule {
+    pub lr_initial: f64,
+    pub lr_min: f64,
+    pub lr_factor: f64,
+    pub lr_period: usize,
+    pub radius_initial: f64,
+    pub radius_min: f64,
+    pub radius_factor: f64,
+    pub radius_period: usize,
+}
+
+impl Default for Schedule {
+    /// The paper's values: lr 1.0 halving every 10 epochs down to 0.02;
+    /// radius 4.0 halving every 10 epochs down to 0 (4, 2, 1, then the
+    /// winner only).
+    fn default() -> Self {
+        Schedule {
+            lr_initial: 1.0,
+            lr_min: 0.02,
+            lr_factor: 0.5,
+            lr_period: 10,
+            radius_initial: 4.0,
+            radius_min: 0.0,
+            radius_factor: 0.5,
+            radius_period: 10,
+        }
+    }
+}
+
+impl Schedule {
+    /// The learning rate at epoch `t`.
+    pub fn learning_rate(&self, t: usize) -> f64 {
+        stepped(self.lr_initial, self.lr_factor, self.lr_period, self.lr_min, t)
+    }
+
+    /// The (real) neighbourhood radius at epoch `t`.
+    pub fn radius(&self, t: usize) -> f64 {
+        stepped(self.radius_initial, self.radius_factor, self.radius_period, self.radius_min, t)
+    }
+
+    /// The integer neighbourhood used at epoch `t`: `floor(radius(t))`.
+    pub fn neighbourhood(&self, t: usize) -> usize {
+        self.radius(t).floor() as usize
+    }
+
+    /// Checks every field's range.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the first bad field.
+    pub fn check(&self) -> Result<()> {
+        let unit = |name: &'static str, v: f64, lo_open: bool| -> Result<()> {
+            let ok = v.is_finite() && v <= 1.0 && if lo_open { v > 0.0 } else { v >= 0.0 };
+            if ok {
+                Ok(())
+            } else {
+                let range = if lo_open { "a number in (0, 1]" } else { "a number in [0, 1]" };
+                Err(invalid(name, range, v))
+            }
+        };
+        unit("lr_initial", self.lr_initial, true)?;
+        unit("lr_min", self.lr_min, false)?;
+        unit("lr_factor", self.lr_factor, true)?;
+        if self.lr_min > self.lr_initial {
+            return Err(invalid(
+                "lr_min",
+                format!("at most lr_initial ({})", self.lr_initial),
+                self.lr_min,
+            ));
+        }
+        let nonneg = |name: &'static str, v: f64| -> Result<()> {
+            if v.is_finite() && v >= 0.0 && v < 1e6 {
+                Ok(())
+            } else {
+                Err(invalid(name, "a finite number in [0, 1e6)", v))
+            }
+        };
+        nonneg("radius_initial", self.radius_initial)?;
+        nonneg("radius_min", self.radius_min)?;
+        unit("radius_factor", self.radius_factor, true)?;
+        if self.radius_min > self.radius_initial {
+            return Err(invalid(
+                "radius_min",
+                format!("at most radius_initial ({})", self.radius_initial),
+                self.radius_min,
+            ));
+        }
+        for (name, v) in [("lr_period", self.lr_period), ("radius_period", self.radius_period)] {
+            if v == 0 {
+                return Err(invalid(name, "an integer >= 1", v));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn stepped(initial: f64, factor: f64, period: usize, min: f64, t: usize) -> f64 {
+    let k = (t / period).min(i32::MAX as usize) as i32;
+    (initial * factor.powi(k)).max(min)
+}
+
+/// Everything that defines one training run, apart from the data and seed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SomParams {
+    pub lattice: Lattice,
+    pub schedule: Schedule,
+    /// Stop after this many epochs if not converged (paper: 10,000).
+    pub max_epochs: usize,
+    /// Initial weights are uniform in `(-init_range, init_range)` (paper: 0.1).
+    pub init_range: f64,
+}
+
+impl Default for SomParams {
+    /// The paper's 900-node (30 x 30) configuration.
+    fn default() -> Self {
+        SomParams {
+            lattice: Lattice::grid(30, 30),
+            schedule: Schedule::default(),
+            max_epochs: 10_000,
+            init_range: 0.1,
+        }
+    }
+}
+
+impl SomParams {
+    /// Checks every parameter (linfa's `ParamGuard` habit).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the first bad one.
+    pub fn check(&self) -> Result<()> {
+        self.lattice.check()?;
+        self.schedule.check()?;
+        if self.max_epochs == 0 {
+            return Err(invalid("max_epochs", "an integer >= 1", self.max_epochs));
+        }
+        if !(self.init_range.is_finite() && self.init_range > 0.0) {
+            return Err(invalid("init_range", "a finite number > 0", self.init_range));
+        }
+        Ok(())
+    }
+}
+
+/// How a query treats the sign of a quaternion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SignMode {
+    /// The paper's behaviour: the query is compared as given, so `-q` of a
+    /// valid `q` lands far from the map.
+    Strict,
+    /// Compare both `q` and `-q` (the same rotation) and keep the closer:
+    /// the distance is `min(|q - w|^2, |q + w|^2)`.
+    #[default]
+    Nearest,
+}
+
+/// The answer of a winner query.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Winner {
+    /// Index of the winning node.
+    pub index: u32,
+    /// Squared Euclidean distance to its weight vector.
+    pub dist2: f64,
+    /// Whether `-q` rather than `q` was the closer (only in `Nearest`).
+    pub flipped: bool,
+}
+
+/// What the progress callback sees after each epoch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpochReport {
+    /// The epoch just finished, from 0.
+    pub epoch: usize,
+    pub max_epochs: usize,
+    pub learning_rate: f64,
+    pub neighbourhood: usize,
+    /// Patterns whose winner differs from the previous epoch (all, at 0).
+    pub changed: usize,
+}
+
+/// The outcome of training.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainSummary {
+    /// Epochs run.
+    pub n_epochs: usize,
+    /// Whether training stopped because no winner changed.
+    pub converged: bool,
+    /// Winners that changed in the last epoch.
+    pub changed_last: usize,
+    /// Each pattern's winner in the last epoch.
+    pub winners: Vec<u32>,
+}
+
+/// The random stream of a training run: the initial weights, then one
+/// shuffled order per epoch, all from `Pcg64Mcg::seed_from_u64(seed)`.
+///
+/// Public so that an independent implementation can replay a run exactly.
+pub struct TrainingRng {
+    rng: Pcg64Mcg,
+}
+
+impl TrainingRng {
+    pub fn new(seed: u64) -> Self {
+        TrainingRng { rng: Pcg64Mcg::seed_from_u64(seed) }
+    }
+
+    /// `n_nodes` weight vectors, components uniform in `(-range, range)`,
+    /// drawn node by node in `x, y, z, w` order.
+    pub fn initial_weights(&mut self, n_nodes: usize, range: f64) -> Vec<Quat> {
+        (0..n_nodes)
+            .map(|_| {
+                let mut c = [0.0; 4];
+                for v in c.iter_mut() {
+                    *v = self.rng.random_range(-range..range);
+                }
+                Quat::from_xyzw(c[0], c[1], c[2], c[3])
+            })
+            .collect()
+    }
+
+    /// Fills `order` with a fresh permutation of `0..order.len()`.
+    pub fn next_order(&mut self, order: &mut [u32]) {
+        for (i, o) in order.iter_mut().enumerate() {
+            *o = i as u32;
+        }
+        order.shuffle(&mut self.rng);
+    }
+}
+
+/// A trained (or loaded) map: a lattice and one 4-D weight per node.
+///
+/// Weights are stored as four component arrays (structure of arrays) so the
+/// winner search runs over contiguous memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Som {
+    lattice: Lattice,
+    wx: Vec<f64>,
+    wy: Vec<f64>,
+    wz: Vec<f64>,
+    ww: Vec<f64>,
+}
+
+impl Som {
+    /// A map with the given weights, one per node in index order.
+    ///
+    /// # Errors
+    /// A bad lattice, a count that does not match it, or a non-finite weight.
+    pub fn from_prototypes(lattice: Lattice, prototypes: &[Quat]) -> Result<Som> {
+        lattice.check()?;
+        if prototypes.len() != lattice.len() {
+            return Err(Error::LengthMismatch {
+                what: "prototypes against lattice nodes",
+                left: prototypes.len(),
+                right: lattice.len(),
+            });
+        }
+        if let Some(i) = prototypes.iter().position(|p| !p.is_finite()) {
+            return Err(Error::NonFinite { what: "prototype", index: i });
+        }
+        Ok(Som {
+            lattice,
+            wx: prototypes.iter().map(|p| p.x).collect(),
+            wy: prototypes.iter().map(|p| p.y).collect(),
+            wz: prototypes.iter().map(|p| p.z).collect(),
+            ww: prototypes.iter().map(|p| p.w).collect(),
+        })
+    }
+
+    pub fn lattice(&self) -> Lattice {
+        self.lattice
+    }
+
+    pub fn len(&self) -> usize {
+        self.wx.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.wx.is_empty()
+    }
+
+    /// The weight vector of node `i`.
+    #[inline]
+    pub fn prototype(&self, i: usize) -> Quat {
+        Quat::from_xyzw(self.wx[i], self.wy[i], self.wz[i], self.ww[i])
+    }
+
+    /// All weight vectors, in node order.
+    pub fn prototypes(&self) -> Vec<Quat> {
+        (0..self.len()).map(|i| self.prototype(i)).collect()
+    }
+
+    /// The strict winner: smallest squared distance, ties to the lowest index.
+    #[inline]
+    pub fn winner_strict(&self, q: Quat) -> (usize, f64) {
+        let n = self.len();
+        let (wx, wy, wz, ww) = (&self.wx[..n], &self.wy[..n], &self.wz[..n], &self.ww[..n]);
+        let mut best = f64::INFINITY;
+        let mut bi = 0;
+        for i in 0..n {
+            let dx = wx[i] - q.x;
+            let dy = wy[i] - q.y;
+            let dz = wz[i] - q.z;
+            let dw = ww[i] - q.w;
+            let d = dx * dx + dy * dy + dz * dz + dw * dw;
+            if d < best {
+                best = d;
+                bi = i;
+            }
+        }
+        (bi, best)
+    }
+
+    /// The winner of `q` under `mode`.
+    #[inline]
+    pub fn winner(&self, q: Quat, mode: SignMode) -> Winner {
+        let (i, d) = self.winner_strict(q);
+        if mode == SignMode::Strict {
+            return Winner { index: i as u32, dist2: d, flipped: false };
+        }
+        let (j, e) = self.winner_strict(-q);
+        // Ties between the signs keep q as given.
+        if e < d {
+            Winner { index: j as u32, dist2: e, flipped: true }
+        } else {
+            Winner { index: i as u32, dist2: d, flipped: false }
+        }
+    }
+
+    /// The winners of many queries, in parallel on the current rayon pool.
+    /// The answer for each query does not depend on the thread count.
+    pub fn winners(&self, qs: &[Quat], mode: SignMode) -> Vec<Winner> {
+        qs.par_iter()
+            .with_min_len(512)
+            .map(|&q| self.winner(q, mode))
+            .collect()
+    }
+
+    /// The best and second-best nodes of `q` (distinct; a 1-node map gives
+    /// the same node twice).
+    pub fn best_two(&self, q: Quat, mode: SignMode) -> (usize, usize) {
+        let q = if mode == SignMode::Nearest && self.winner(q, mode).flipped { -q } else { q };
+        let mut b = (f64::INFINITY, 0usize);
+        let mut s = (f64::INFINITY, 0usize);
+        for i in 0..self.len() {
+            let d = {
+                let p = self.prototype(i);
+                let (dx, dy, dz, dw) = (p.x - q.x, p.y - q.y, p.z - q.z, p.w - q.w);
+                dx * dx + dy * dy + dz * dz + dw * dw
+            };
+            if d < b.0 {
+                s = b;
+                b = (d, i);
+            } else if d < s.0 {
+                s = (d, i);
+            }
+        }
+        if self.len() == 1 {
+            s.1 = b.1;
+        }
+        (b.1, s.1)
+    }
+
+    /// The mean Euclidean distance from each query to its winner's weights.
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for no queries.
+    pub fn quantization_error(&self, qs: &[Quat], mode: SignMode) -> Result<f64> {
+        if qs.is_empty() {
+            return Err(Error::Empty { what: "quaternions" });
+        }
+        let s: f64 = self.winners(qs, mode).iter().map(|w| w.dist2.sqrt()).sum();
+        Ok(s / qs.len() as f64)
+    }
+
+    /// The fraction of queries whose best and second-best nodes are not
+    /// lattice neighbours (Chebyshev distance > 1, so diagonals count as
+    /// neighbours, matching the square neighbourhood used in training).
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for no queries.
+    pub fn topographic_error(&self, qs: &[Quat], mode: SignMode) -> Result<f64> {
+        if qs.is_empty() {
+            return Err(Error::Empty { what: "quaternions" });
+        }
+        let bad: usize = qs
+            .par_iter()
+            .with_min_len(256)
+            .map(|&q| {
+                let (a, b) = self.best_two(q, mode);
+                usize::from(self.lattice.chebyshev(a, b) > 1)
+            })
+            .sum();
+        Ok(bad as f64 / qs.len() as f64)
+    }
+
+    /// One pattern presentation: find the winner, move its neighbourhood.
+    /// Returns the winner.
+    #[inline]
+    fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
+        let (win, _) = self.winner_strict(x);
+        let l = self.lattice;
+        let (r0, c0, l0) = l.coords(win);
+        let rows = r0.saturating_sub(radius)..=(r0 + radius).min(l.rows - 1);
+        let cols = c0.saturating_sub(radius)..=(c0 + radius).min(l.cols - 1);
+        let layers = l0.saturating_sub(radius)..=(l0 + radius).min(l.layers - 1);
+        for li in layers {
+            for ri in rows.clone() {
+                let base = (li * l.rows + ri) * l.cols;
+                for i in (base + *cols.start())..=(base + *cols.end()) {
+                    self.wx[i] += lr * (x.x - self.wx[i]);
+                    self.wy[i] += lr * (x.y - self.wy[i]);
+                    self.wz[i] += lr * (x.z - self.wz[i]);
+                    self.ww[i] += lr * (x.w - self.ww[i]);
+                }
+            }
+        }
+        win
+    }
+}
+
+/// Trains a map on `data` with the paper's protocol (see the module docs).
+///
+/// `progress` is called after every epoch; returning `false` stops training
+/// with [`Error::Cancelled`]. The same `params`, `data` and `seed` give
+/// bit-identical weights.
+///
+/// # Errors
+/// Bad parameters, empty data, more than `u32::MAX` patterns, a non-finite
+/// or zero row, or cancellation.
+///
+/// # Examples
+/// ```
+/// use jointsom_core::quat::Quat;
+/// use jointsom_core::som::{train, Lattice, SomParams};
+/// let data: Vec<Quat> = (0..50)
+///     .map(|i| Quat::from_axis_angle(jointsom_core::quat::Vec3::Z, i as f64 * 0.02))
+///     .collect();
+/// let params = SomParams { lattice: Lattice::grid(4, 4), ..SomParams::default() };
+/// let (som, summary) = train(&params, &data, 7, &mut |_| true).unwrap();
+/// assert_eq!(som.len(), 16);
+/// assert!(summary.n_epochs >= 2);
+/// ```
+pub fn train(
+    params: &SomParams,
+    data: &[Quat],
+    seed: u64,
+    progress: &mut dyn FnMut(&EpochReport) -> bool,
+) -> Result<(Som, TrainSummary)> {
+    params.check()?;
+    if data.is_empty() {
+        return Err(Error::Empty { what: "training quaternions" });
+    }
+    if data.len() > u32::MAX as usize {
+        return Err(invalid("training quaternions", format!("at most {} rows", u32::MAX), data.len()));
+    }
+    check_all(data)?;
+
+    let mut rng = TrainingRng::new(seed);
+    let init = rng.initial_weights(params.lattice.len(), params.init_range);
+    let mut som = Som::from_prototypes(params.lattice, &init)?;
+    let n = data.len();
+    let mut order = vec![0u32; n];
+    let mut winners = vec![u32::MAX; n];
+    let mut summary = TrainSummary { n_epochs: 0, converged: false, changed_last: n, winners: Vec::new() };
+
+    for t in 0..params.max_epochs {
+        let lr = params.schedule.learning_rate(t);
+        let radius = params.schedule.neighbourhood(t);
+        rng.next_order(&mut order);
+        let mut changed = 0usize;
+        for &p in &order {
+            let p = p as usize;
+            let win = som.present(data[p], lr, radius) as u32;
+            changed += usize::from(winners[p] != win);
+            winners[p] = win;
+        }
+        summary.n_epochs = t + 1;
+        summary.changed_last = changed;
+        let report = EpochReport {
+            epoch: t,
+            max_epochs: params.max_epochs,
+            learning_rate: lr,
+            neighbourhood: radius,
+            changed,
+        };
+        if !progress(&report) {
+            return Err(Error::Cancelled);
+        }
+        if t >= 1 && changed == 0 {
+            summary.converged = true;
+            break;
+        }
+    }
+    summary.winners = winners;
+    Ok((som, summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_matches_table_one() {
+        let s = Schedule::default();
+        let got: Vec<(f64, usize)> = [0, 9, 10, 19, 20, 30, 39, 40, 59, 60, 1000]
+            .iter()
+            .map(|&t| (s.learning_rate(t), s.neighbourhood(t)))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (1.0, 4),
+                (1.0, 4),
+                (0.5, 2),
+                (0.5, 2),
+                (0.25, 1),
+                (0.125, 0),
+                (0.125, 0),
+                (0.0625, 0),
+                (0.03125, 0),
+                (0.02, 0),
+                (0.02, 0)
+            ]
+        );
+    }
+
+    #[test]
+    fn lattice_coords_round_trip() {
+        let l = Lattice::cube(3, 4, 2);
+        for i in 0..l.len() {
+            let (r, c, la) = l.coords(i);
+            assert_eq!((la * l.rows + r) * l.cols + c, i);
+        }
+        assert_eq!(l.chebyshev(0, l.len() - 1), 3);
+    }
+
+    #[test]
+    fn bad_params_name_the_field() {
+        let mut p = SomParams::default();
+        p.lattice.rows = 0;
+        assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "rows", .. })));
+        let mut p = SomParams::default();
+        p.schedule.lr_factor = 1.5;
+        assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "lr_factor", .. })));
+        let mut p = SomParams::default();
+        p.max_epochs = 0;
+        assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "max_epochs", .. })));
+        let mut p = SomParams::default();
+        p.init_range = f64::NAN;
+        assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "init_range", .. })));
+    }
+
+    #[test]
+    fn winner_ties_go_to_lowest_index() {
+        let p = [Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY];
+        let som = Som::from_prototypes(Lattice::grid(1, 3), &p).unwrap();
+        assert_eq!(som.winner_strict(Quat::IDENTITY).0, 0);
+    }
+
+    #[test]
+    fn nearest_sign_mode_finds_the_antipode() {
+        let p = [Quat::IDENTITY, Quat::from_xyzw(1.0, 0.0, 0.0, 0.0)];
+        let som = Som::from_prototypes(Lattice::grid(1, 2), &p).unwrap();
+        let q = Quat::from_xyzw(0.0, 0.0, 0.0, -1.0);
+        assert_eq!(som.winner(q, SignMode::Strict).index, 1);
+        let w = som.winner(q, SignMode::Nearest);
+        assert_eq!((w.index, w.dist2, w.flipped), (0, 0.0, true));
+    }
+
+    #[test]
+    fn empty_or_bad_data_is_rejected() {
+        let p = SomParams { lattice: Lattice::grid(2, 2), ..SomParams::default() };
+        assert_eq!(
+            train(&p, &[], 0, &mut |_| true).unwrap_err(),
+            Error::Empty { what: "training quaternions" }
+        );
+        let bad = [Quat::IDENTITY, Quat::from_xyzw(0.0, f64::INFINITY, 0.0, 1.0)];
+        assert_eq!(
+            train(&p, &bad, 0, &mut |_| true).unwrap_err(),
+            Error::NonFinite { what: "quaternion", index: 1 }
+        );
+    }
+
+    #[test]
+    fn cancel_stops_training() {
+        let p = SomParams { lattice: Lattice::grid(2, 2), ..SomParams::default() };
+        let data = [Quat::IDENTITY, Quat::from_xyzw(0.0, 0.0, 1.0, 0.0)];
+        assert_eq!(train(&p, &data, 0, &mut |_| false).unwrap_err(), Error::Cancelled);
+    }
+}

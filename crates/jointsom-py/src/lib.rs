@@ -1,0 +1,441 @@
+//! `jointsom._core`: PyO3 wrappers over `jointsom-core`, and the mapping of
+//! its errors to Python exceptions. No numerics live here.
+//!
+//! Every array argument is a C-contiguous float64 array; quaternions are
+//! `(n, 4)` scalar-last `(x, y, z, w)`, vectors `(n, 3)`. The Python layer
+//! (`jointsom._validation`) converts user input into that form first.
+
+use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::quat::{quats_from_flat, vec3s_from_flat, Quat, Vec3};
+use jointsom_core::som::{self, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng};
+use jointsom_core::{batch, Error};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+create_exception!(
+    _core,
+    InvalidQuaternionError,
+    PyValueError,
+    "A quaternion input that is not a usable rotation (NaN, infinity, zero norm, wrong shape)."
+);
+create_exception!(
+    _core,
+    InvalidParameterError,
+    PyValueError,
+    "A parameter outside its allowed range."
+);
+
+fn to_py(e: Error) -> PyErr {
+    match e {
+        Error::ZeroNorm { .. } | Error::NonFinite { .. } | Error::Empty { .. } => {
+            InvalidQuaternionError::new_err(e.to_string())
+        }
+        Error::LengthMismatch { .. } | Error::InvalidParameter { .. } => {
+            InvalidParameterError::new_err(e.to_string())
+        }
+        Error::Cancelled => PyKeyboardInterrupt::new_err(e.to_string()),
+    }
+}
+
+fn quats<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Quat]> {
+    if a.shape()[1] != 4 {
+        return Err(InvalidQuaternionError::new_err(format!(
+            "{name}: expected shape (n, 4), got {:?}",
+            a.shape()
+        )));
+    }
+    let flat = a
+        .as_slice()
+        .map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
+    Ok(quats_from_flat(flat).expect("shape (n, 4)"))
+}
+
+fn vecs<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Vec3]> {
+    if a.shape()[1] != 3 {
+        return Err(InvalidQuaternionError::new_err(format!(
+            "{name}: expected shape (n, 3), got {:?}",
+            a.shape()
+        )));
+    }
+    let flat = a
+        .as_slice()
+        .map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
+    Ok(vec3s_from_flat(flat).expect("shape (n, 3)"))
+}
+
+fn same_len(a: usize, b: usize) -> PyResult<()> {
+    if a == b {
+        Ok(())
+    } else {
+        Err(to_py(Error::LengthMismatch { what: "paired inputs", left: a, right: b }))
+    }
+}
+
+fn quat_array(py: Python<'_>, q: Vec<Quat>) -> Bound<'_, PyArray2<f64>> {
+    let n = q.len();
+    let flat: Vec<f64> = bytemuck::allocation::cast_vec(q);
+    Array2::from_shape_vec((n, 4), flat).expect("n x 4").into_pyarray(py)
+}
+
+fn vec_array(py: Python<'_>, v: Vec<Vec3>) -> Bound<'_, PyArray2<f64>> {
+    let n = v.len();
+    let flat: Vec<f64> = bytemuck::allocation::cast_vec(v);
+    Array2::from_shape_vec((n, 3), flat).expect("n x 3").into_pyarray(py)
+}
+
+fn axis3(axis: [f64; 3]) -> PyResult<Vec3> {
+    Vec3::new(axis[0], axis[1], axis[2])
+        .try_normalize()
+        .map_err(|_| InvalidParameterError::new_err(format!("axis: expected a finite non-zero 3-vector, got {axis:?}")))
+}
+
+fn sign_mode(strict: bool) -> SignMode {
+    if strict {
+        SignMode::Strict
+    } else {
+        SignMode::Nearest
+    }
+}
+
+/// Hamilton products a[i] * b[i] of (n, 4) scalar-last arrays.
+#[pyfunction]
+fn quat_multiply<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+    b: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (a, b) = (quats(&a, "a")?, quats(&b, "b")?);
+    same_len(a.len(), b.len())?;
+    let r = py.detach(|| batch::multiply(a, b));
+    Ok(quat_array(py, r))
+}
+
+/// Conjugates of (n, 4) scalar-last quaternions.
+#[pyfunction]
+fn quat_conjugate<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let q = quats(&q, "q")?;
+    let r = py.detach(|| batch::map(q, |q| q.conjugate()));
+    Ok(quat_array(py, r))
+}
+
+/// Unit quaternions along each row; zero-norm or non-finite rows raise.
+#[pyfunction]
+fn quat_normalize<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let mut r = quats(&q, "q")?.to_vec();
+    jointsom_core::quat::normalize_all(&mut r).map_err(to_py)?;
+    Ok(quat_array(py, r))
+}
+
+/// Canonical representatives (w > 0, scipy's rule when w == 0).
+#[pyfunction]
+fn quat_canonical<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let q = quats(&q, "q")?;
+    let r = py.detach(|| batch::map(q, |q| q.canonical()));
+    Ok(quat_array(py, r))
+}
+
+/// q[i] applied to v[i] (active rotation).
+#[pyfunction]
+fn quat_rotate<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray2<'py, f64>,
+    v: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (q, v) = (quats(&q, "q")?, vecs(&v, "v")?);
+    same_len(q.len(), v.len())?;
+    let r = py.detach(|| batch::rotate(q, v));
+    Ok(vec_array(py, r))
+}
+
+/// Rotation angles (radians, [0, pi]) between a[i] and b[i].
+#[pyfunction]
+fn quat_angle_between<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+    b: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (a, b) = (quats(&a, "a")?, quats(&b, "b")?);
+    same_len(a.len(), b.len())?;
+    let r = py.detach(|| batch::angle_between(a, b));
+    Ok(r.into_pyarray(py))
+}
+
+/// Limb directions: `axis` rotated by each quaternion.
+#[pyfunction]
+fn quat_to_limbs<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray2<'py, f64>,
+    axis: [f64; 3],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
+    let r = py.detach(|| batch::limbs(q, axis));
+    Ok(vec_array(py, r))
+}
+
+/// Shortest-arc quaternions from `axis` to each unit limb direction.
+#[pyfunction]
+fn limbs_to_quat<'py>(
+    py: Python<'py>,
+    v: PyReadonlyArray2<'py, f64>,
+    axis: [f64; 3],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (v, axis) = (vecs(&v, "v")?, axis3(axis)?);
+    let r = py.detach(|| batch::from_limbs(v, axis));
+    Ok(quat_array(py, r))
+}
+
+/// Swing-twist split about `axis`: (swing, twist), q = swing * twist.
+#[pyfunction]
+fn quat_swing_twist<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray2<'py, f64>,
+    axis: [f64; 3],
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
+    let (s, t) = py.detach(|| batch::swing_twist(q, axis));
+    Ok((quat_array(py, s), quat_array(py, t)))
+}
+
+/// Signed twist angles (radians, (-pi, pi]) about `axis`.
+#[pyfunction]
+fn quat_twist_angle<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray2<'py, f64>,
+    axis: [f64; 3],
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
+    let r = py.detach(|| batch::map(q, |q| q.twist_angle(axis)));
+    Ok(r.into_pyarray(py))
+}
+
+/// Lee's conic constraint; the ideal the paper measures against.
+#[pyclass(module = "jointsom._core", frozen)]
+struct Cone {
+    inner: ConeConstraint,
+}
+
+#[pymethods]
+impl Cone {
+    #[new]
+    fn new(axis: [f64; 3], max_angle: f64) -> PyResult<Self> {
+        let inner = ConeConstraint::new(Vec3::new(axis[0], axis[1], axis[2]), max_angle).map_err(to_py)?;
+        Ok(Cone { inner })
+    }
+
+    fn swing_angle<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = quats(&q, "q")?;
+        let c = self.inner;
+        let r = py.detach(|| batch::map(q, |q| c.swing_angle(*q)));
+        Ok(r.into_pyarray(py))
+    }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let q = quats(&q, "q")?;
+        let c = self.inner;
+        let r = py.detach(|| c.is_valid_all(q));
+        Ok(r.into_pyarray(py))
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = quats(&q, "q")?;
+        let c = self.inner;
+        let r = py.detach(|| c.correct_all(q));
+        Ok(quat_array(py, r))
+    }
+}
+
+/// A Kohonen map over quaternions (see `jointsom_core::som`).
+#[pyclass(module = "jointsom._core", frozen, name = "Som")]
+struct PySom {
+    inner: Som,
+}
+
+fn lattice(shape: (usize, usize, usize)) -> Lattice {
+    Lattice::cube(shape.0, shape.1, shape.2)
+}
+
+#[pymethods]
+impl PySom {
+    /// A map with given weights: shape (rows, cols, layers), prototypes (n, 4).
+    #[new]
+    fn new(shape: (usize, usize, usize), prototypes: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let p = quats(&prototypes, "prototypes")?;
+        let inner = Som::from_prototypes(lattice(shape), p).map_err(to_py)?;
+        Ok(PySom { inner })
+    }
+
+    /// Trains a map. `schedule` holds the eight Schedule fields; `progress`
+    /// is None or a callable taking (epoch, max_epochs, lr, radius, changed)
+    /// and returning a truthy value to go on. Returns (Som, summary dict).
+    #[staticmethod]
+    #[pyo3(signature = (shape, schedule, max_epochs, init_range, data, seed, progress=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn train<'py>(
+        py: Python<'py>,
+        shape: (usize, usize, usize),
+        schedule: &Bound<'py, PyDict>,
+        max_epochs: usize,
+        init_range: f64,
+        data: PyReadonlyArray2<'py, f64>,
+        seed: u64,
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<(PySom, Bound<'py, PyDict>)> {
+        let get_f = |k: &str| -> PyResult<f64> {
+            schedule
+                .get_item(k)?
+                .ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?
+                .extract()
+        };
+        let get_u = |k: &str| -> PyResult<usize> {
+            schedule
+                .get_item(k)?
+                .ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?
+                .extract()
+        };
+        let params = SomParams {
+            lattice: lattice(shape),
+            schedule: Schedule {
+                lr_initial: get_f("lr_initial")?,
+                lr_min: get_f("lr_min")?,
+                lr_factor: get_f("lr_factor")?,
+                lr_period: get_u("lr_period")?,
+                radius_initial: get_f("radius_initial")?,
+                radius_min: get_f("radius_min")?,
+                radius_factor: get_f("radius_factor")?,
+                radius_period: get_u("radius_period")?,
+            },
+            max_epochs,
+            init_range,
+        };
+        let data = quats(&data, "data")?;
+        let mut py_err: Option<PyErr> = None;
+        let result = py.detach(|| {
+            som::train(&params, data, seed, &mut |r| {
+                Python::attach(|py| {
+                    let step = || -> PyResult<bool> {
+                        py.check_signals()?;
+                        match &progress {
+                            None => Ok(true),
+                            Some(cb) => cb
+                                .call1(py, (r.epoch, r.max_epochs, r.learning_rate, r.neighbourhood, r.changed))?
+                                .is_truthy(py),
+                        }
+                    };
+                    match step() {
+                        Ok(go_on) => go_on,
+                        Err(e) => {
+                            py_err = Some(e);
+                            false
+                        }
+                    }
+                })
+            })
+        });
+        if let Some(e) = py_err {
+            return Err(e);
+        }
+        let (som, summary) = result.map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("n_epochs", summary.n_epochs)?;
+        d.set_item("converged", summary.converged)?;
+        d.set_item("changed_last", summary.changed_last)?;
+        d.set_item("winners", summary.winners.into_pyarray(py))?;
+        Ok((PySom { inner: som }, d))
+    }
+
+    #[getter]
+    fn shape(&self) -> (usize, usize, usize) {
+        let l = self.inner.lattice();
+        (l.rows, l.cols, l.layers)
+    }
+
+    fn prototypes<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        quat_array(py, self.inner.prototypes())
+    }
+
+    /// (index uint32, squared distance, flipped bool) per query row.
+    #[allow(clippy::type_complexity)]
+    fn winners<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        strict: bool,
+    ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>)> {
+        let q = quats(&q, "q")?;
+        let w = py.detach(|| self.inner.winners(q, sign_mode(strict)));
+        let idx: Vec<u32> = w.iter().map(|w| w.index).collect();
+        let d: Vec<f64> = w.iter().map(|w| w.dist2).collect();
+        let f: Vec<bool> = w.iter().map(|w| w.flipped).collect();
+        Ok((idx.into_pyarray(py), d.into_pyarray(py), f.into_pyarray(py)))
+    }
+
+    /// The paper's correction: each query's winning prototype, normalised.
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = quats(&q, "q")?;
+        let s = &self.inner;
+        let r = py.detach(|| -> Result<Vec<Quat>, Error> {
+            let w = s.winners(q, sign_mode(strict));
+            w.iter()
+                .map(|w| s.prototype(w.index as usize).try_normalize().map_err(|e| jointsom_core::quat::with_index(e, w.index as usize)))
+                .collect()
+        });
+        Ok(quat_array(py, r.map_err(to_py)?))
+    }
+
+    fn quantization_error(&self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>, strict: bool) -> PyResult<f64> {
+        let q = quats(&q, "q")?;
+        py.detach(|| self.inner.quantization_error(q, sign_mode(strict))).map_err(to_py)
+    }
+
+    fn topographic_error(&self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>, strict: bool) -> PyResult<f64> {
+        let q = quats(&q, "q")?;
+        py.detach(|| self.inner.topographic_error(q, sign_mode(strict))).map_err(to_py)
+    }
+}
+
+/// The random stream of a training run, for replaying it independently:
+/// (initial weights (n_nodes, 4), orders (n_epochs, n_patterns) uint32).
+#[pyfunction]
+fn training_plan<'py>(
+    py: Python<'py>,
+    n_nodes: usize,
+    init_range: f64,
+    n_patterns: usize,
+    n_epochs: usize,
+    seed: u64,
+) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<u32>>) {
+    let mut rng = TrainingRng::new(seed);
+    let init = rng.initial_weights(n_nodes, init_range);
+    let mut orders = Array2::<u32>::zeros((n_epochs, n_patterns));
+    let mut buf = vec![0u32; n_patterns];
+    for mut row in orders.rows_mut() {
+        rng.next_order(&mut buf);
+        row.assign(&numpy::ndarray::ArrayView1::from(&buf[..]));
+    }
+    (quat_array(py, init), orders.into_pyarray(py))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("InvalidQuaternionError", m.py().get_type::<InvalidQuaternionError>())?;
+    m.add("InvalidParameterError", m.py().get_type::<InvalidParameterError>())?;
+    m.add("BOUNDARY_TOL", jointsom_core::constraint::BOUNDARY_TOL)?;
+    m.add_function(wrap_pyfunction!(quat_multiply, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_conjugate, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_normalize, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_canonical, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_rotate, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_angle_between, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_to_limbs, m)?)?;
+    m.add_function(wrap_pyfunction!(limbs_to_quat, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_swing_twist, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_twist_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(training_plan, m)?)?;
+    m.add_class::<Cone>()?;
+    m.add_class::<PySom>()?;
+    Ok(())
+}

@@ -1,0 +1,247 @@
+"""The ``jointsom`` command line.
+
+Every failure prints one line ``jointsom: error: ...`` on stderr and exits
+non-zero (2 for bad input or usage, 130 when interrupted); no traceback.
+Quaternion files are scalar-last ``qx,qy,qz,qw`` (CSV header) or ``(n, 4)``
+``.npy`` arrays (``--scalar-first`` for ``(w, x, y, z)`` arrays).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+import numpy as np
+
+from . import __version__
+from .errors import NonUnitQuaternionWarning
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def _progress_flag(args):
+    return False if args.quiet else "auto"
+
+
+# -- reproduce --------------------------------------------------------------------
+
+
+def _fmt(x):
+    return f"{x:.3e}"
+
+
+def _print_table(result, out):
+    from .experiments import PAPER_E3
+
+    c, s = result["config"], result["summary"]
+    print(
+        f"jointsom reproduce: {c['reps']} run(s), {c['nodes']} nodes ({c['grid'][0]} x {c['grid'][1]}), "
+        f"{c['patterns']} patterns, {c['range_deg']:g} degree cone, {c['n_test']} test directions, seed {c['seed']}",
+        file=out,
+    )
+    rows = [
+        ("3D error, mean", "e3_mean", PAPER_E3),
+        ("3D error, RMS", "e3_rms", PAPER_E3),
+        ("  valid inputs, mean", "valid_e3_mean", None),
+        ("  invalid inputs, mean", "invalid_e3_mean", None),
+        ("  valid inputs, RMS", "valid_e3_rms", None),
+        ("  invalid inputs, RMS", "invalid_e3_rms", None),
+        ("quaternion MSE", "mse", None),
+        ("quaternion MSE / 4", "mse_per_component", None),
+        ("  valid inputs", "valid_mse", None),
+        ("  invalid inputs", "invalid_mse", None),
+    ]
+    print(f"{'metric':<24}{'mean':>12}{'sd':>12}{'paper':>12}", file=out)
+    for label, key, paper in rows:
+        p = _fmt(paper) if paper is not None else ""
+        print(f"{label:<24}{_fmt(s[key]['mean']):>12}{_fmt(s[key]['sd']):>12}{p:>12}", file=out)
+    print(f"{'epochs':<24}{s['epochs']['mean']:>12.1f}{s['epochs']['sd']:>12.1f}", file=out)
+    print(f"{'seconds per fit':<24}{s['seconds']['mean']:>12.3f}{s['seconds']['sd']:>12.3f}", file=out)
+    conv = result["paper"]["converged_fraction"]
+    print(f"converged runs: {conv:.0%}. The paper quotes one 3D error (5.63e-2) without saying mean or RMS; both are shown.", file=out)
+
+
+def cmd_reproduce(args):
+    from .experiments import reproduce
+
+    bar = None
+    if not args.json and not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.reps, desc="runs", unit="run", file=sys.stderr)
+    try:
+        result = reproduce(
+            reps=args.reps,
+            nodes=args.nodes,
+            patterns=args.patterns,
+            range_deg=args.range,
+            seed=args.seed,
+            progress=False,
+            on_run=(lambda _run: bar.update(1)) if bar else None,
+        )
+    finally:
+        if bar:
+            bar.close()
+    if args.json:
+        json.dump(result, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        _print_table(result, sys.stdout)
+    return 0
+
+
+# -- fit / check / correct ------------------------------------------------------------
+
+
+def _read(path, scalar_first):
+    from ._validation import as_quats
+    from .io import read_quaternions
+
+    arr = read_quaternions(path)
+    q, _ = as_quats(arr, scalar_first=scalar_first, name=str(path))
+    return q
+
+
+def cmd_fit(args):
+    from .som import QuaternionSOM
+
+    q = _read(args.data, args.scalar_first)
+    model = QuaternionSOM(
+        args.rows, args.cols, args.layers, max_epochs=args.max_epochs, random_state=args.seed,
+        progress=_progress_flag(args),
+    )
+    model.fit(q)
+    model.save(args.output)
+    print(
+        f"trained {args.rows} x {args.cols}" + (f" x {args.layers}" if args.layers > 1 else "")
+        + f" map on {len(q)} orientations: {model.n_epochs_} epochs, "
+        f"{'converged' if model.converged_ else 'not converged'}, "
+        f"quantization error {model.quantization_error(q):.4g}; wrote {args.output}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_check(args):
+    from .io import load_model
+
+    model = load_model(args.model)
+    q = _read(args.data, args.scalar_first)
+    win = np.atleast_1d(model.winner(q))
+    dist = np.atleast_1d(model.distance(q))
+    summary = {
+        "rows": int(len(q)),
+        "distance_mean": float(dist.mean()),
+        "distance_max": float(dist.max()),
+        "distance_median": float(np.median(dist)),
+        "nodes_used": int(len(np.unique(win))),
+    }
+    if args.json:
+        json.dump({"summary": summary, "winner": win.tolist(), "distance": dist.tolist()}, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    out = sys.stdout
+    print("row,winner,distance", file=out)
+    for i, (w, d) in enumerate(zip(win, dist)):
+        print(f"{i},{w},{d!r}", file=out)
+    print(
+        f"# {summary['rows']} rows; distance to winner mean {summary['distance_mean']:.4g}, "
+        f"median {summary['distance_median']:.4g}, max {summary['distance_max']:.4g}; "
+        f"{summary['nodes_used']} of {model.prototypes_.shape[0]} nodes used",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_correct(args):
+    from .io import load_model, write_quaternions_csv
+
+    model = load_model(args.model)
+    q = _read(args.data, args.scalar_first)
+    corrected = np.atleast_2d(model.correct(q))
+    write_quaternions_csv(args.output, corrected, {"winner": np.atleast_1d(model.winner(q))})
+    print(f"corrected {len(q)} orientations (paper mode: winning prototype); wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+# -- parser ---------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="jointsom",
+        description="Learn joint constraints from orientations with quaternion self-organizing maps. "
+        "Quaternions are scalar-last (x, y, z, w); CSV files name columns qx,qy,qz,qw.",
+    )
+    p.add_argument("--version", action="version", version=f"jointsom {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(sp):
+        sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("reproduce", help="the paper's headline experiment over several seeds")
+    r.add_argument("--reps", type=int, default=10, help="runs, one seed each (default 10)")
+    r.add_argument("--nodes", type=int, default=900, help="output nodes, a perfect square (default 900 = 30 x 30)")
+    r.add_argument("--patterns", type=int, default=5000, help="training patterns (default 5000)")
+    r.add_argument("--range", type=float, default=90.0, help="constraint range in degrees (default 90)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
+    r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    common(r)
+    r.set_defaults(func=cmd_reproduce)
+
+    f = sub.add_parser("fit", help="train a map on quaternions from a .npy or .csv file")
+    f.add_argument("data", help=".npy (n, 4) or .csv with columns qx,qy,qz,qw")
+    f.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
+    f.add_argument("--rows", type=int, default=30)
+    f.add_argument("--cols", type=int, default=30)
+    f.add_argument("--layers", type=int, default=1)
+    f.add_argument("--max-epochs", type=int, default=10_000)
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--scalar-first", action="store_true", help=".npy rows are (w, x, y, z)")
+    common(f)
+    f.set_defaults(func=cmd_fit)
+
+    c = sub.add_parser("check", help="winner and distance per row, and a summary")
+    c.add_argument("model")
+    c.add_argument("data")
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--scalar-first", action="store_true")
+    common(c)
+    c.set_defaults(func=cmd_check)
+
+    k = sub.add_parser("correct", help="write each row's correction (paper mode) as CSV")
+    k.add_argument("model")
+    k.add_argument("data")
+    k.add_argument("-o", "--output", required=True, help="CSV to write (qx,qy,qz,qw,winner)")
+    k.add_argument("--scalar-first", action="store_true")
+    common(k)
+    k.set_defaults(func=cmd_correct)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", NonUnitQuaternionWarning)
+            warnings.showwarning = _show_warning
+            return args.func(args)
+    except KeyboardInterrupt:
+        print("jointsom: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ValueError, TypeError, OSError) as exc:
+        msg = str(exc) if not isinstance(exc, OSError) or not exc.filename else f"{exc.filename}: {exc.strerror}"
+        print(f"jointsom: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"jointsom: warning: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

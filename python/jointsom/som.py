@@ -1,0 +1,291 @@
+"""The paper's quaternion self-organizing map as a scikit-learn-style
+estimator over the Rust ``Som``.
+
+Quaternions are scalar-last ``(x, y, z, w)`` (scipy's order) unless
+``scalar_first=True``; ``Rotation`` objects are accepted everywhere.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from . import _core
+from ._validation import (
+    as_quats,
+    check_choice,
+    check_float,
+    check_int,
+    output_quats,
+    output_rows,
+    seed_from,
+)
+from .errors import NotFittedError
+from .quat import align_hemisphere
+
+__all__ = ["QuaternionSOM", "SCHEDULE_FIELDS"]
+
+SCHEDULE_FIELDS = (
+    "lr_initial",
+    "lr_min",
+    "lr_factor",
+    "lr_period",
+    "radius_initial",
+    "radius_min",
+    "radius_factor",
+    "radius_period",
+)
+
+
+class _Progress:
+    """A tqdm bar over epochs on stderr (silent when stderr is no terminal)."""
+
+    def __init__(self, enabled, max_epochs, desc):
+        self.bar = None
+        if enabled == "auto":
+            enabled = sys.stderr.isatty()
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=max_epochs, desc=desc, unit="epoch", file=sys.stderr, leave=False)
+
+    def __call__(self, epoch, max_epochs, lr, radius, changed):
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(lr=f"{lr:.3g}", radius=radius, changed=changed, refresh=False)
+        return True
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+class QuaternionSOM:
+    """A Kohonen map trained on valid orientations; its winning prototype
+    answers "nearest valid orientation" (Jenkins & Dacey).
+
+    Parameters
+    ----------
+    rows, cols : int
+        The grid (900 nodes = 30 x 30, the paper's largest map).
+    layers : int
+        1 for the paper's 2-D grid; more for a 3-D lattice.
+    lr_initial, lr_min, lr_factor, lr_period : float, float, float, int
+        Learning rate ``max(lr_min, lr_initial * lr_factor ** (t // lr_period))``
+        at epoch ``t`` (paper: 1.0, 0.02, 0.5, 10).
+    radius_initial, radius_min, radius_factor, radius_period : float, float, float, int
+        Neighbourhood radius, same form; nodes within Chebyshev lattice
+        distance ``floor(radius)`` of the winner move (paper: 4, 0, 0.5, 10,
+        i.e. 4, 2, 1, then the winner only).
+    max_epochs : int
+        Stop here if not converged (paper: 10,000).
+    init_range : float
+        Initial weights uniform in ``(-init_range, init_range)`` (paper: 0.1).
+    sign : {"nearest", "strict"}
+        How queries treat ``q`` versus ``-q`` (the same rotation): "nearest"
+        uses whichever sign is closer to the map; "strict" is the paper's
+        one-hemisphere behaviour, comparing the 4-vector as given.
+    align_signs : bool
+        Flip training rows into one hemisphere before training (see
+        :func:`jointsom.align_hemisphere`); a no-op for the paper's data.
+    random_state : None, int or numpy.random.Generator
+        Seeds the initial weights and the per-epoch shuffles. The same int
+        gives bit-identical prototypes.
+    progress : bool or "auto"
+        Show a progress bar on stderr while fitting ("auto": only when
+        stderr is a terminal).
+
+    Attributes
+    ----------
+    prototypes_ : ndarray, shape (rows * cols * layers, 4)
+        Node weights, scalar-last, in node order (row-major), not normalised.
+    n_epochs_ : int
+    converged_ : bool
+    seed_ : int
+        The seed actually used.
+    n_train_ : int
+    fit_seconds_ : float
+    training_winners_ : ndarray of uint32
+        Each training row's winner in the last epoch.
+    """
+
+    def __init__(
+        self,
+        rows=30,
+        cols=30,
+        layers=1,
+        *,
+        lr_initial=1.0,
+        lr_min=0.02,
+        lr_factor=0.5,
+        lr_period=10,
+        radius_initial=4.0,
+        radius_min=0.0,
+        radius_factor=0.5,
+        radius_period=10,
+        max_epochs=10_000,
+        init_range=0.1,
+        sign="nearest",
+        align_signs=True,
+        random_state=None,
+        progress=False,
+    ):
+        self.rows = rows
+        self.cols = cols
+        self.layers = layers
+        self.lr_initial = lr_initial
+        self.lr_min = lr_min
+        self.lr_factor = lr_factor
+        self.lr_period = lr_period
+        self.radius_initial = radius_initial
+        self.radius_min = radius_min
+        self.radius_factor = radius_factor
+        self.radius_period = radius_period
+        self.max_epochs = max_epochs
+        self.init_range = init_range
+        self.sign = sign
+        self.align_signs = align_signs
+        self.random_state = random_state
+        self.progress = progress
+
+    # -- scikit-learn protocol -------------------------------------------------
+    _PARAMS = (
+        "rows", "cols", "layers", *SCHEDULE_FIELDS, "max_epochs", "init_range",
+        "sign", "align_signs", "random_state", "progress",
+    )
+
+    def get_params(self, deep=True):
+        return {k: getattr(self, k) for k in self._PARAMS}
+
+    def set_params(self, **params):
+        for k, v in params.items():
+            if k not in self._PARAMS:
+                raise _core.InvalidParameterError(f"Unknown parameter {k!r}; expected one of {list(self._PARAMS)}.")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self):
+        defaults = type(self)().get_params()
+        changed = {k: v for k, v in self.get_params().items() if v != defaults[k]}
+        return f"QuaternionSOM({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+
+    def _checked_params(self):
+        shape = (check_int(self.rows, "rows", 1), check_int(self.cols, "cols", 1), check_int(self.layers, "layers", 1))
+        schedule = {
+            "lr_initial": check_float(self.lr_initial, "lr_initial", 0.0, 1.0, lo_open=True),
+            "lr_min": check_float(self.lr_min, "lr_min", 0.0, 1.0),
+            "lr_factor": check_float(self.lr_factor, "lr_factor", 0.0, 1.0, lo_open=True),
+            "lr_period": check_int(self.lr_period, "lr_period", 1),
+            "radius_initial": check_float(self.radius_initial, "radius_initial", 0.0, 1e6, hi_open=True),
+            "radius_min": check_float(self.radius_min, "radius_min", 0.0, 1e6, hi_open=True),
+            "radius_factor": check_float(self.radius_factor, "radius_factor", 0.0, 1.0, lo_open=True),
+            "radius_period": check_int(self.radius_period, "radius_period", 1),
+        }
+        max_epochs = check_int(self.max_epochs, "max_epochs", 1)
+        init_range = check_float(self.init_range, "init_range", 0.0, None, lo_open=True)
+        check_choice(self.sign, "sign", {"nearest", "strict"})
+        return shape, schedule, max_epochs, init_range
+
+    def fit(self, q, y=None, *, scalar_first: bool = False):
+        """Train on valid orientations.
+
+        Parameters
+        ----------
+        q : array_like, shape (n, 4), or Rotation
+            Training orientations, scalar-last ``(x, y, z, w)`` unless
+            ``scalar_first``. Non-unit rows are normalised (with a warning).
+        y : ignored
+
+        Returns
+        -------
+        self
+        """
+        shape, schedule, max_epochs, init_range = self._checked_params()
+        data, _ = as_quats(q, scalar_first=scalar_first, name="q")
+        if self.align_signs:
+            data = align_hemisphere(data)
+        seed = seed_from(self.random_state)
+        bar = _Progress(self.progress, max_epochs, f"SOM {shape[0]}x{shape[1]}" + (f"x{shape[2]}" if shape[2] > 1 else ""))
+        t0 = time.perf_counter()
+        try:
+            som, summary = _core.Som.train(shape, schedule, max_epochs, init_range, data, seed, bar)
+        finally:
+            bar.close()
+        self.fit_seconds_ = time.perf_counter() - t0
+        self._som = som
+        self.seed_ = seed
+        self.n_epochs_ = int(summary["n_epochs"])
+        self.converged_ = bool(summary["converged"])
+        self.training_winners_ = summary["winners"]
+        self.n_train_ = len(data)
+        self.n_features_in_ = 4
+        return self
+
+    # -- queries -----------------------------------------------------------------
+    def _fitted(self):
+        som = getattr(self, "_som", None)
+        if som is None:
+            raise NotFittedError("This QuaternionSOM is not fitted yet; call fit(q) or QuaternionSOM.load(path) first.")
+        return som
+
+    @property
+    def prototypes_(self) -> np.ndarray:
+        return self._fitted().prototypes()
+
+    @property
+    def shape_(self) -> tuple:
+        return self._fitted().shape
+
+    def _query(self, q, scalar_first):
+        som = self._fitted()
+        arr, single = as_quats(q, scalar_first=scalar_first)
+        return som, arr, single, self.sign == "strict"
+
+    def winner(self, q, *, scalar_first: bool = False):
+        """Index of the winning node for each orientation (scalar-last ``q``
+        unless ``scalar_first``); an int for a single quaternion."""
+        som, arr, single, strict = self._query(q, scalar_first)
+        idx, _, _ = som.winners(arr, strict)
+        return output_rows(idx.astype(np.intp), single)
+
+    def distance(self, q, *, scalar_first: bool = False):
+        """Euclidean 4-D distance from each orientation (sign chosen per
+        ``sign``) to its winner's weights."""
+        som, arr, single, strict = self._query(q, scalar_first)
+        _, d2, _ = som.winners(arr, strict)
+        return output_rows(np.sqrt(d2), single)
+
+    def correct(self, q, *, scalar_first: bool = False):
+        """The paper's correction: each orientation's winning prototype,
+        normalised to a unit quaternion, in the training data's hemisphere.
+        Returned scalar-last unless ``scalar_first``."""
+        som, arr, single, strict = self._query(q, scalar_first)
+        return output_quats(som.correct(arr, strict), single, scalar_first)
+
+    def quantization_error(self, q, *, scalar_first: bool = False) -> float:
+        """Mean Euclidean distance from each orientation to its winner."""
+        som, arr, _, strict = self._query(q, scalar_first)
+        return som.quantization_error(arr, strict)
+
+    def topographic_error(self, q, *, scalar_first: bool = False) -> float:
+        """Fraction of orientations whose two nearest nodes are not lattice
+        neighbours (Chebyshev distance > 1)."""
+        som, arr, _, strict = self._query(q, scalar_first)
+        return som.topographic_error(arr, strict)
+
+    # -- files -----------------------------------------------------------------------
+    def save(self, path) -> None:
+        """Write the model as versioned JSON (atomically: the old file, if
+        any, stays until the new one is complete)."""
+        from .io import save_model
+
+        save_model(self, path)
+
+    @classmethod
+    def load(cls, path) -> "QuaternionSOM":
+        """Read a model written by :meth:`save`; every field is checked."""
+        from .io import load_model
+
+        return load_model(path)

@@ -52,7 +52,7 @@ def _as_real_array(a, name: str, hint: str) -> np.ndarray:
     return arr
 
 
-def _check_rows(arr: np.ndarray, name: str, width: int, what: str, hint: str) -> np.ndarray:
+def _check_rows(arr: np.ndarray, name: str, width: int, what: str, hint: str, allow_zero: bool = False) -> np.ndarray:
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     finite = np.isfinite(arr).all(axis=1)
     if not finite.all():
@@ -62,7 +62,7 @@ def _check_rows(arr: np.ndarray, name: str, width: int, what: str, hint: str) ->
             f"Remove or repair that row ({int((~finite).sum())} such row(s) in all)."
         )
     zero = ~(arr != 0).any(axis=1)
-    if zero.any():
+    if zero.any() and not allow_zero:
         i = int(np.flatnonzero(zero)[0])
         raise InvalidQuaternionError(
             f"{name} row {i} is all zeros: a zero-norm {what} is not a rotation or direction. "
@@ -114,7 +114,8 @@ def as_vectors(v, *, name: str = "v", normalize: bool = True) -> tuple[np.ndarra
     single = arr.ndim == 1
     if not ((arr.ndim == 2 and arr.shape[1] == 3) or arr.shape == (3,)):
         raise InvalidQuaternionError(f"Expected {name} of shape (n, 3) or (3,), got shape {arr.shape}. {hint}")
-    arr = _check_rows(np.atleast_2d(arr), name, 3, "vector", hint)
+    # A zero vector can be rotated, but it has no direction to normalise.
+    arr = _check_rows(np.atleast_2d(arr), name, 3, "vector", hint, allow_zero=not normalize)
     if normalize:
         arr = _normalized(arr, name, "vector", _normalize_vectors)
     return arr, single

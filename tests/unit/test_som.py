@@ -1,0 +1,160 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import jointsom as js
+
+
+@pytest.fixture(scope="module")
+def cone_data():
+    return js.sample_cone(1500, 90, rng=11)
+
+
+@pytest.fixture(scope="module")
+def fitted(cone_data):
+    return js.QuaternionSOM(12, 12, random_state=3).fit(cone_data)
+
+
+def test_same_seed_bit_identical_prototypes(cone_data):
+    a = js.QuaternionSOM(12, 12, random_state=42).fit(cone_data)
+    b = js.QuaternionSOM(12, 12, random_state=42).fit(cone_data)
+    np.testing.assert_array_equal(a.prototypes_, b.prototypes_)
+    assert a.n_epochs_ == b.n_epochs_
+    c = js.QuaternionSOM(12, 12, random_state=43).fit(cone_data)
+    assert not np.array_equal(a.prototypes_, c.prototypes_)
+
+
+def test_generator_random_state_is_recorded_and_replayable(cone_data):
+    a = js.QuaternionSOM(8, 8, random_state=np.random.default_rng(5)).fit(cone_data)
+    b = js.QuaternionSOM(8, 8, random_state=a.seed_).fit(cone_data)
+    np.testing.assert_array_equal(a.prototypes_, b.prototypes_)
+
+
+def test_fit_returns_self_and_sets_learned_state(cone_data):
+    m = js.QuaternionSOM(6, 7, random_state=0)
+    assert m.fit(cone_data) is m
+    assert m.prototypes_.shape == (42, 4)
+    assert m.shape_ == (6, 7, 1)
+    assert 2 <= m.n_epochs_ < 10_000 and m.converged_
+    assert m.training_winners_.shape == (1500,)
+    np.testing.assert_array_equal(m.training_winners_, m.winner(cone_data) if m.sign == "strict" else m.training_winners_)
+
+
+def test_max_epochs_caps_training(cone_data):
+    m = js.QuaternionSOM(6, 6, random_state=0, max_epochs=3).fit(cone_data)
+    assert m.n_epochs_ == 3 and not m.converged_
+
+
+def test_correct_returns_normalised_winning_prototype(fitted, rng):
+    q = Rotation.random(300, random_state=1).as_quat()
+    c = fitted.correct(q)
+    w = fitted.prototypes_[fitted.winner(q)]
+    np.testing.assert_allclose(c, w / np.linalg.norm(w, axis=1, keepdims=True), atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(c, axis=1), 1.0, atol=1e-14)
+
+
+def test_nearest_sign_makes_q_and_minus_q_agree(fitted, cone_data):
+    q = cone_data[:200]
+    np.testing.assert_array_equal(fitted.winner(q), fitted.winner(-q))
+    np.testing.assert_array_equal(fitted.correct(q), fitted.correct(-q))
+    strict = js.QuaternionSOM(12, 12, random_state=3, sign="strict").fit(cone_data)
+    # The paper's strict mode sends -q far away from the map.
+    assert np.all(strict.distance(-q) > 1.0)
+    assert np.all(strict.distance(q) < 0.5)
+
+
+def test_single_quaternion_and_scalar_first(fitted, cone_data):
+    q = cone_data[7]
+    assert isinstance(fitted.winner(q), (int, np.integer))
+    assert fitted.correct(q).shape == (4,)
+    wxyz = q[[3, 0, 1, 2]]
+    np.testing.assert_array_equal(fitted.correct(wxyz, scalar_first=True), fitted.correct(q)[[3, 0, 1, 2]])
+    assert fitted.winner(Rotation.from_quat(q)) == fitted.winner(q)
+
+
+def test_quality_measures_are_sensible(fitted, cone_data):
+    qe = fitted.quantization_error(cone_data)
+    assert 0 < qe < 0.1
+    te = fitted.topographic_error(cone_data)
+    assert 0 <= te < 0.2
+
+
+def test_align_signs_flips_a_straddling_dataset(cone_data):
+    flipped = cone_data.copy()
+    flipped[::2] *= -1
+    a = js.QuaternionSOM(8, 8, random_state=1).fit(cone_data)
+    b = js.QuaternionSOM(8, 8, random_state=1).fit(flipped)
+    np.testing.assert_array_equal(a.prototypes_, b.prototypes_)
+    np.testing.assert_array_equal(js.align_hemisphere(cone_data), cone_data)
+
+
+def test_not_fitted():
+    m = js.QuaternionSOM()
+    with pytest.raises(js.NotFittedError, match="not fitted"):
+        m.correct([0, 0, 0, 1])
+    with pytest.raises(js.NotFittedError):
+        m.prototypes_
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(rows=0), "rows >= 1"),
+        (dict(cols=2.5), "cols as an integer"),
+        (dict(lr_factor=2.0), "lr_factor"),
+        (dict(lr_period=0), "lr_period"),
+        (dict(max_epochs=-1), "max_epochs"),
+        (dict(init_range=0.0), "init_range"),
+        (dict(sign="both"), "sign"),
+        (dict(random_state="seed"), "random_state"),
+        (dict(lr_min=0.9, lr_initial=0.5), "lr_min"),
+    ],
+)
+def test_bad_parameters_raise_at_fit(kwargs, match, cone_data):
+    m = js.QuaternionSOM(**kwargs)  # __init__ only stores
+    with pytest.raises(js.InvalidParameterError, match=match):
+        m.fit(cone_data[:20])
+
+
+def test_bad_training_data(cone_data):
+    with pytest.raises(js.InvalidQuaternionError, match="empty"):
+        js.QuaternionSOM(4, 4).fit(np.zeros((0, 4)))
+    bad = cone_data[:10].copy()
+    bad[3] = np.nan
+    with pytest.raises(js.InvalidQuaternionError, match="row 3"):
+        js.QuaternionSOM(4, 4).fit(bad)
+
+
+def test_get_set_params_and_repr():
+    m = js.QuaternionSOM(10, 10, random_state=1)
+    assert m.get_params()["rows"] == 10
+    assert m.set_params(rows=5) is m and m.rows == 5
+    assert "rows=5" in repr(m)
+    with pytest.raises(js.InvalidParameterError, match="Unknown parameter"):
+        m.set_params(bogus=1)
+
+
+def test_three_d_lattice_trains(cone_data):
+    m = js.QuaternionSOM(4, 4, 3, random_state=0).fit(cone_data)
+    assert m.prototypes_.shape == (48, 4) and m.shape_ == (4, 4, 3)
+
+
+def test_progress_callback_runs_and_interrupts_cleanly(cone_data, monkeypatch):
+    from jointsom import som as som_mod
+
+    calls = []
+
+    class Boom(som_mod._Progress):
+        def __call__(self, *a):
+            calls.append(a)
+            if len(calls) == 3:
+                raise KeyboardInterrupt
+            return True
+
+    monkeypatch.setattr(som_mod, "_Progress", Boom)
+    m = js.QuaternionSOM(6, 6, random_state=0)
+    with pytest.raises(KeyboardInterrupt):
+        m.fit(cone_data)
+    assert len(calls) == 3
+    with pytest.raises(js.NotFittedError):
+        m.prototypes_

@@ -17,13 +17,13 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 create_exception!(
-    _core,
+    jointsom,
     InvalidQuaternionError,
     PyValueError,
     "A quaternion input that is not a usable rotation (NaN, infinity, zero norm, wrong shape)."
 );
 create_exception!(
-    _core,
+    jointsom,
     InvalidParameterError,
     PyValueError,
     "A parameter outside its allowed range."

@@ -26,7 +26,7 @@ test-python: $(BUILD)
 
 bench: $(BUILD) $(BENCH_DEPS)
 	cargo bench -p jointsom-core --bench som
-	$(VPY) benchmarks/bench_foundation.py
+	$(VPY) benchmarks/bench_foundation.py --out BENCHMARKS.md
 
 build: $(BUILD)
 

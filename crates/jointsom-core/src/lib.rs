@@ -13,6 +13,7 @@
 pub mod batch;
 pub mod constraint;
 pub mod error;
+pub mod kernels;
 pub mod quat;
 pub mod som;
 

@@ -19,6 +19,7 @@
 //! it. Queries choose with [`SignMode`] how to treat that.
 
 use crate::error::{invalid, Error, Result};
+use crate::kernels::{argmin_sq_dist, Kernel, Weights};
 use crate::quat::{check_all, Quat};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -331,10 +332,12 @@ impl TrainingRng {
 /// A trained (or loaded) map: a lattice and one 4-D weight per node.
 ///
 /// Weights are stored as four component arrays (structure of arrays) so the
-/// winner search runs over contiguous memory.
+/// winner search runs over contiguous memory, with the fastest
+/// [`Kernel`] this CPU supports (all kernels give identical answers).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Som {
     lattice: Lattice,
+    kernel: Kernel,
     wx: Vec<f64>,
     wy: Vec<f64>,
     wz: Vec<f64>,
@@ -360,6 +363,7 @@ impl Som {
         }
         Ok(Som {
             lattice,
+            kernel: Kernel::detect(),
             wx: prototypes.iter().map(|p| p.x).collect(),
             wy: prototypes.iter().map(|p| p.y).collect(),
             wz: prototypes.iter().map(|p| p.z).collect(),
@@ -393,22 +397,25 @@ impl Som {
     /// The strict winner: smallest squared distance, ties to the lowest index.
     #[inline]
     pub fn winner_strict(&self, q: Quat) -> (usize, f64) {
-        let n = self.len();
-        let (wx, wy, wz, ww) = (&self.wx[..n], &self.wy[..n], &self.wz[..n], &self.ww[..n]);
-        let mut best = f64::INFINITY;
-        let mut bi = 0;
-        for i in 0..n {
-            let dx = wx[i] - q.x;
-            let dy = wy[i] - q.y;
-            let dz = wz[i] - q.z;
-            let dw = ww[i] - q.w;
-            let d = dx * dx + dy * dy + dz * dz + dw * dw;
-            if d < best {
-                best = d;
-                bi = i;
-            }
+        let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
+        argmin_sq_dist(self.kernel, w, q.to_array())
+    }
+
+    /// The winner-search kernel in use.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+
+    /// Uses another kernel (for tests and benchmarks; answers are the same).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if this CPU cannot run it.
+    pub fn set_kernel(&mut self, kernel: Kernel) -> Result<()> {
+        if !Kernel::available().contains(&kernel) {
+            return Err(invalid("kernel", "a kernel this CPU supports", kernel.name()));
         }
-        (bi, best)
+        self.kernel = kernel;
+        Ok(())
     }
 
     /// The winner of `q` under `mode`.
@@ -547,6 +554,22 @@ pub fn train(
     seed: u64,
     progress: &mut dyn FnMut(&EpochReport) -> bool,
 ) -> Result<(Som, TrainSummary)> {
+    train_with_kernel(params, data, seed, Kernel::detect(), progress)
+}
+
+/// [`train`] with a chosen winner-search kernel. Every kernel gives
+/// bit-identical results; this exists to test and measure that.
+///
+/// # Errors
+/// As [`train`], and [`Error::InvalidParameter`] for a kernel this CPU
+/// cannot run.
+pub fn train_with_kernel(
+    params: &SomParams,
+    data: &[Quat],
+    seed: u64,
+    kernel: Kernel,
+    progress: &mut dyn FnMut(&EpochReport) -> bool,
+) -> Result<(Som, TrainSummary)> {
     params.check()?;
     if data.is_empty() {
         return Err(Error::Empty { what: "training quaternions" });
@@ -559,6 +582,7 @@ pub fn train(
     let mut rng = TrainingRng::new(seed);
     let init = rng.initial_weights(params.lattice.len(), params.init_range);
     let mut som = Som::from_prototypes(params.lattice, &init)?;
+    som.set_kernel(kernel)?;
     let n = data.len();
     let mut order = vec![0u32; n];
     let mut winners = vec![u32::MAX; n];
@@ -680,6 +704,25 @@ mod tests {
             train(&p, &bad, 0, &mut |_| true).unwrap_err(),
             Error::NonFinite { what: "quaternion", index: 1 }
         );
+    }
+
+    #[test]
+    fn every_kernel_trains_bit_identical_maps() {
+        let data: Vec<Quat> = (0..400)
+            .map(|i| {
+                let a = i as f64 * 0.37;
+                Quat::from_xyzw(0.0, 0.5 * a.sin(), 0.5 * a.cos(), 1.0).try_normalize().unwrap()
+            })
+            .collect();
+        for lattice in [Lattice::grid(7, 9), Lattice::cube(3, 3, 3)] {
+            let p = SomParams { lattice, ..SomParams::default() };
+            let (want, ws) = train_with_kernel(&p, &data, 5, Kernel::Scalar, &mut |_| true).unwrap();
+            for k in Kernel::available() {
+                let (got, gs) = train_with_kernel(&p, &data, 5, k, &mut |_| true).unwrap();
+                assert_eq!(got.prototypes(), want.prototypes(), "kernel {}", k.name());
+                assert_eq!(gs, ws);
+            }
+        }
     }
 
     #[test]

@@ -167,6 +167,37 @@ def cmd_correct(args):
     return 0
 
 
+# -- experiment ---------------------------------------------------------------------
+
+
+def cmd_experiment(args):
+    import time
+
+    from .experiments import EXPERIMENTS, sweep
+    from .report import build_report
+
+    exps = list(EXPERIMENTS) if args.which == "all" else [args.which]
+    t0 = time.perf_counter()
+    rows = sweep(
+        exps, reps=args.reps, out=args.out, executor=args.executor, workers=args.workers,
+        resume=args.resume, quick=args.quick, base_seed=args.seed, progress=_progress_flag(args) and sys.stderr.isatty(),
+    )
+    seconds = time.perf_counter() - t0
+    meta = {
+        "Command": "jointsom experiment " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["experiment"] else "jointsom experiment",
+        "Repetitions": 2 if args.quick else args.reps,
+        "Quick": args.quick,
+        "Executor": args.executor + (f" ({args.workers} workers)" if args.workers else ""),
+        "Wall time of this invocation": f"{seconds:.1f} s",
+    }
+    rep = build_report(args.out, rows, meta=meta)
+    print(f"{len(rows)} rows in {args.out}/results.csv; {seconds:.1f} s; wrote report.md, report.html and "
+          f"{', '.join(p + '.png' for p in rep['panels'])}", file=sys.stderr)
+    for c in rep["claims"]:
+        print(f"{c['verdict']:>16}: {c['claim']}", file=sys.stdout)
+    return 0
+
+
 # -- parser ---------------------------------------------------------------------------
 
 
@@ -211,6 +242,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--scalar-first", action="store_true")
     common(c)
     c.set_defaults(func=cmd_check)
+
+    e = sub.add_parser("experiment", help="the paper's Figure 2 sweeps, figures and a report of its claims")
+    e.add_argument("which", choices=["fig2a", "fig2b", "fig2c", "fig2d", "all"])
+    e.add_argument("--reps", type=int, default=10, help="runs per grid point (default 10)")
+    e.add_argument("--out", default="fig2-results", help="output folder (default fig2-results)")
+    e.add_argument("--executor", default="local", help="local (process pool) or dask://HOST:PORT")
+    e.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    e.add_argument("--resume", action="store_true", help="keep rows in OUT/results.csv, run only the missing ones")
+    e.add_argument("--quick", action="store_true", help="every other grid point, 2 reps (smoke test)")
+    e.add_argument("--seed", type=int, default=0, help="base seed of the sweep (default 0)")
+    common(e)
+    e.set_defaults(func=cmd_experiment)
 
     k = sub.add_parser("correct", help="write each row's correction (paper mode) as CSV")
     k.add_argument("model")

@@ -304,3 +304,89 @@ def load_model(path):
 
 def _reject_constant(name):
     raise ModelFileError(f"model files hold finite numbers only; found {name}.")
+
+
+# -- append-only result logs ------------------------------------------------------------
+
+
+class CsvLog:
+    """An append-only CSV of results with a fixed header.
+
+    Each row is written, flushed and fsynced as soon as it comes, so an
+    interrupted sweep keeps every finished row. A torn last line (the
+    process killed mid-write) is dropped by :meth:`read_rows` and cut off
+    before anything new is appended.
+    """
+
+    def __init__(self, path, fields):
+        self.path = Path(path)
+        self.fields = tuple(fields)
+        self._f = None
+
+    def read_rows(self) -> list[dict]:
+        """The complete rows already in the file (none if it does not exist)."""
+        if not self.path.exists():
+            return []
+        data = self.path.read_bytes()
+        end = data.rfind(b"\n") + 1
+        text = data[:end].decode("utf-8")
+        reader = csv.DictReader(_io.StringIO(text))
+        if reader.fieldnames is None:
+            return []
+        if tuple(reader.fieldnames) != self.fields:
+            raise DataFileError(
+                f"{self.path}: its header does not match this version's columns "
+                f"(expected {','.join(self.fields)}); move it away or choose another output folder."
+            )
+        rows = []
+        for line_no, row in enumerate(reader, start=2):
+            if None in row or any(v is None for v in row.values()):
+                raise DataFileError(f"{self.path}, line {line_no}: expected {len(self.fields)} fields.")
+            rows.append(row)
+        return rows
+
+    def open(self):
+        """Open for appending; writes the header to a new or empty file."""
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists:
+            data = self.path.read_bytes()
+            end = data.rfind(b"\n") + 1
+            if end != len(data):  # torn last line
+                with open(self.path, "r+b") as f:
+                    f.truncate(end)
+            exists = end > 0
+        self._f = open(self.path, "a", newline="", encoding="utf-8")
+        self._w = csv.DictWriter(self._f, fieldnames=self.fields, extrasaction="raise")
+        if not exists:
+            self._w.writeheader()
+            self._sync()
+        return self
+
+    def append(self, row: dict):
+        self._w.writerow({k: _csv_value(row.get(k)) for k in self.fields})
+        self._sync()
+
+    def _sync(self):
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def close(self):
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return str(v)

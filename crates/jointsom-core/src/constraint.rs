@@ -76,8 +76,10 @@ impl ConeConstraint {
     /// hemisphere of `q` (`dot(result, q) > 0`).
     ///
     /// A limb exactly opposite the rest axis has no defined swing axis; the
-    /// swing part of the swing-twist split supplies one (for a shortest-arc
-    /// quaternion, its own axis).
+    /// swing part of the swing-twist split supplies one: the axis of the
+    /// half turn, with the sign [`Quat::canonical`] gives it, so that `q`
+    /// and `-q` are corrected to the same rotation (for a shortest arc from
+    /// +x, its own axis).
     ///
     /// # Preconditions
     /// `q` has unit length.

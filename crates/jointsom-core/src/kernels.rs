@@ -20,21 +20,17 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    /// The fastest kernel this CPU supports (cached by std's detection).
+    /// The fastest kernel this CPU supports, unless the environment variable
+    /// `JOINTSOM_KERNEL` names another available one (`scalar`, `avx2`,
+    /// `avx512`), for measurements. Answers are the same either way.
     pub fn detect() -> Kernel {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::env::var_os("JOINTSOM_FORCE_SCALAR").is_some() {
-                return Kernel::Scalar;
-            }
-            if is_x86_feature_detected!("avx512f") {
-                return Kernel::Avx512;
-            }
-            if is_x86_feature_detected!("avx2") {
-                return Kernel::Avx2;
+        let available = Kernel::available();
+        if let Some(want) = std::env::var_os("JOINTSOM_KERNEL") {
+            if let Some(k) = available.iter().find(|k| std::ffi::OsStr::new(k.name()) == want) {
+                return *k;
             }
         }
-        Kernel::Scalar
+        *available.last().expect("scalar is always available")
     }
 
     /// Every kernel this CPU can run (for tests that compare them).
@@ -179,42 +175,74 @@ unsafe fn avx2(w: Weights<'_>, q: [f64; 4]) -> (usize, f64) {
 unsafe fn avx512(w: Weights<'_>, q: [f64; 4]) -> (usize, f64) {
     use std::arch::x86_64::*;
     let n = w.x.len();
-    let chunks = n / 8;
     let (qx, qy, qz, qw) = (
         _mm512_set1_pd(q[0]),
         _mm512_set1_pd(q[1]),
         _mm512_set1_pd(q[2]),
         _mm512_set1_pd(q[3]),
     );
-    let mut best = _mm512_set1_pd(f64::INFINITY);
-    let mut best_idx = _mm512_set1_epi64(-1);
-    let mut idx = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
-    let step = _mm512_set1_epi64(8);
-    for c in 0..chunks {
-        let o = c * 8;
-        // SAFETY: o + 8 <= n for every chunk; loads are unaligned.
+    // Squared distances of the 8 weights at offset o, in the common order.
+    let dist = |o: usize| {
+        // SAFETY: callers keep o + 8 <= n; loads are unaligned.
         let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
         let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
         let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
         let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
-        let d = _mm512_add_pd(
+        _mm512_add_pd(
             _mm512_add_pd(
                 _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
                 _mm512_mul_pd(dz, dz),
             ),
             _mm512_mul_pd(dw, dw),
-        );
-        let lt = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, best);
-        best = _mm512_mask_blend_pd(lt, best, d);
-        best_idx = _mm512_mask_blend_epi64(lt, best_idx, idx);
-        idx = _mm512_add_epi64(idx, step);
+        )
+    };
+    // Two independent accumulators (even and odd blocks of 8) halve the
+    // compare-and-blend dependency chain that bounds this loop.
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let none = _mm512_set1_epi64(-1);
+    let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
+    let mut idx0 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+    let mut idx1 = _mm512_add_epi64(idx0, _mm512_set1_epi64(8));
+    let step = _mm512_set1_epi64(16);
+    let pairs = n / 16;
+    for c in 0..pairs {
+        let o = c * 16;
+        let d0 = dist(o);
+        let d1 = dist(o + 8);
+        let m0 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d0, b0);
+        let m1 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d1, b1);
+        b0 = _mm512_mask_blend_pd(m0, b0, d0);
+        i0 = _mm512_mask_blend_epi64(m0, i0, idx0);
+        b1 = _mm512_mask_blend_pd(m1, b1, d1);
+        i1 = _mm512_mask_blend_epi64(m1, i1, idx1);
+        idx0 = _mm512_add_epi64(idx0, step);
+        idx1 = _mm512_add_epi64(idx1, step);
     }
-    let mut d = [0.0f64; 8];
-    let mut i = [0i64; 8];
-    _mm512_storeu_pd(d.as_mut_ptr(), best);
-    _mm512_storeu_epi64(i.as_mut_ptr(), best_idx);
-    let head = reduce_lanes(&d, &i);
-    scalar(w, q, chunks * 8, head)
+    let mut done = pairs * 16;
+    if n - done >= 8 {
+        let d0 = dist(done);
+        let m0 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d0, b0);
+        b0 = _mm512_mask_blend_pd(m0, b0, d0);
+        i0 = _mm512_mask_blend_epi64(m0, i0, idx0);
+        done += 8;
+    }
+    // Merge lane by lane: smaller distance, then lower index (-1: unset).
+    let lt = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b1, b0);
+    let eq = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b1, b0)
+        & _mm512_cmplt_epi64_mask(i1, i0)
+        & _mm512_cmpge_epi64_mask(i1, _mm512_setzero_si512());
+    let take1 = lt | eq;
+    let b = _mm512_mask_blend_pd(take1, b0, b1);
+    let i = _mm512_mask_blend_epi64(take1, i0, i1);
+    // Across lanes: the minimum, then the lowest index holding it.
+    let min = _mm512_reduce_min_pd(b);
+    let head = if min < f64::INFINITY {
+        let at = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b, _mm512_set1_pd(min));
+        (_mm512_mask_reduce_min_epi64(at, i) as usize, min)
+    } else {
+        (0, f64::INFINITY)
+    };
+    scalar(w, q, done, head)
 }
 
 #[cfg(test)]

@@ -351,7 +351,9 @@ impl Quat {
     /// places the limb.
     ///
     /// 180-degree swing with no twist component (`w` and the projection on
-    /// `axis` both zero): the twist is undefined; this picks the identity.
+    /// `axis` both zero): the twist is undefined; this picks the identity,
+    /// with the swing `self.canonical()` (so the twist is `-identity` when
+    /// that flipped the sign, keeping `swing * twist == self`).
     ///
     /// # Preconditions
     /// `self` and `axis` have unit length.
@@ -360,7 +362,12 @@ impl Quat {
         let t = Quat::from_xyzw(axis.x * p, axis.y * p, axis.z * p, self.w);
         let n = t.norm();
         if n <= f64::MIN_POSITIVE {
-            return (self, Quat::IDENTITY);
+            // A half-turn swing, which q and -q both are: take the canonical
+            // sign as the swing (w >= 0, and the same swing for q and -q) and
+            // let the twist, +-identity, carry the sign of self.
+            let swing = self.canonical();
+            let twist = if swing == self { Quat::IDENTITY } else { -Quat::IDENTITY };
+            return (swing, twist);
         }
         let twist = t.scale(1.0 / n);
         let mut swing = self * twist.conjugate();
@@ -370,6 +377,9 @@ impl Quat {
         swing.x -= axis.x * along;
         swing.y -= axis.y * along;
         swing.z -= axis.z * along;
+        // Likewise keep the documented w >= 0: for a half-turn swing (n a
+        // rounding residue) the product can round to -1e-16.
+        swing.w = swing.w.max(0.0);
         (swing, twist)
     }
 

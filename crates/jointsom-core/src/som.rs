@@ -329,6 +329,9 @@ impl TrainingRng {
     }
 }
 
+/// Weight arrays are padded to a multiple of this (two AVX-512 blocks).
+const PAD: usize = 16;
+
 /// A trained (or loaded) map: a lattice and one 4-D weight per node.
 ///
 /// Weights are stored as four component arrays (structure of arrays) so the
@@ -338,6 +341,8 @@ impl TrainingRng {
 pub struct Som {
     lattice: Lattice,
     kernel: Kernel,
+    /// Real node count; the component arrays are padded past it.
+    n: usize,
     wx: Vec<f64>,
     wy: Vec<f64>,
     wz: Vec<f64>,
@@ -361,13 +366,22 @@ impl Som {
         if let Some(i) = prototypes.iter().position(|p| !p.is_finite()) {
             return Err(Error::NonFinite { what: "prototype", index: i });
         }
+        // Pad to a whole number of SIMD blocks with +inf weights: their
+        // distance is +inf, so they never win and the kernels need no tail.
+        let padded = prototypes.len().div_ceil(PAD) * PAD;
+        let column = |f: fn(&Quat) -> f64| -> Vec<f64> {
+            let mut v: Vec<f64> = prototypes.iter().map(f).collect();
+            v.resize(padded, f64::INFINITY);
+            v
+        };
         Ok(Som {
             lattice,
             kernel: Kernel::detect(),
-            wx: prototypes.iter().map(|p| p.x).collect(),
-            wy: prototypes.iter().map(|p| p.y).collect(),
-            wz: prototypes.iter().map(|p| p.z).collect(),
-            ww: prototypes.iter().map(|p| p.w).collect(),
+            n: prototypes.len(),
+            wx: column(|p| p.x),
+            wy: column(|p| p.y),
+            wz: column(|p| p.z),
+            ww: column(|p| p.w),
         })
     }
 
@@ -376,11 +390,11 @@ impl Som {
     }
 
     pub fn len(&self) -> usize {
-        self.wx.len()
+        self.n
     }
 
     pub fn is_empty(&self) -> bool {
-        self.wx.is_empty()
+        self.n == 0
     }
 
     /// The weight vector of node `i`.
@@ -506,6 +520,15 @@ impl Som {
     #[inline]
     fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
         let (win, _) = self.winner_strict(x);
+        if radius == 0 {
+            // Winner only (most epochs): skip the lattice arithmetic, whose
+            // integer divisions cost as much as a small map's search.
+            self.wx[win] += lr * (x.x - self.wx[win]);
+            self.wy[win] += lr * (x.y - self.wy[win]);
+            self.wz[win] += lr * (x.z - self.wz[win]);
+            self.ww[win] += lr * (x.w - self.ww[win]);
+            return win;
+        }
         let l = self.lattice;
         let (r0, c0, l0) = l.coords(win);
         let rows = r0.saturating_sub(radius)..=(r0 + radius).min(l.rows - 1);

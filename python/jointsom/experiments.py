@@ -223,7 +223,7 @@ def parse_row(row: dict) -> dict:
 
 
 def sweep(experiments, *, reps=10, out, executor="local", workers=None, resume=False, quick=False,
-          base_seed=0, progress=False) -> list[dict]:
+          base_seed=0, progress=False, grid_fn=None) -> list[dict]:
     """Run the Figure 2 sweeps, appending one row per run to ``out/results.csv``.
 
     Parameters
@@ -243,6 +243,9 @@ def sweep(experiments, *, reps=10, out, executor="local", workers=None, resume=F
         nothing already computed is overwritten.
     quick : bool
         Every other grid point and 2 repetitions.
+    grid_fn : callable, optional
+        ``grid_fn(experiment, quick) -> list of configurations``; default
+        :func:`grid` (the paper's). Lets a study sweep its own grid.
 
     Returns
     -------
@@ -267,9 +270,10 @@ def sweep(experiments, *, reps=10, out, executor="local", workers=None, resume=F
     done = {(r["experiment"], r["config"], int(r["rep"])) for r in existing}
     by_run = {(r["config"], int(r["rep"])): r for r in existing}
 
+    grid_fn = grid if grid_fn is None else grid_fn
     wanted = []  # (experiment, cfg, rep)
     for e in experiments:
-        for cfg in grid(e, quick):
+        for cfg in grid_fn(e, quick):
             for rep in range(reps):
                 if (e, config_key(cfg), rep) not in done:
                     wanted.append((e, cfg, rep))

@@ -54,8 +54,10 @@ def figure2_panel(rows, panel, png_path, svg_path):
     plt = _pyplot()
     x, xlabel, series, logx, title = PANELS[panel]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    reps = 0
     for ax, (metric, ylabel) in zip(axes, METRICS):
         for s, (xs, mean, sd, n) in aggregate(rows, x, series, metric).items():
+            reps = max(reps, int(n.max()))
             label = f"{int(s)} nodes" if s is not None else None
             ax.errorbar(xs, mean, yerr=sd, marker="o", ms=4, capsize=3, label=label)
         ax.set_xlabel(xlabel)
@@ -65,8 +67,7 @@ def figure2_panel(rows, panel, png_path, svg_path):
         ax.grid(True, alpha=0.3)
         if series:
             ax.legend()
-    reps = max((len([r for r in rows if r[x] == v]) for v in {r[x] for r in rows}), default=0)
-    fig.suptitle(f"Figure 2{title[1:]}: mean and sd over repetitions (up to {reps} runs per point)")
+    fig.suptitle(f"Figure 2{title}: mean and sd over {reps} runs per point")
     for path, fmt in ((png_path, "png"), (svg_path, "svg")):
         with atomic_write(path, "wb") as f:
             fig.savefig(f, format=fmt, dpi=110)

@@ -21,6 +21,8 @@ from .plots import PANELS, aggregate, figure2_panel
 __all__ = ["build_report", "claims"]
 
 ALPHA = 0.01
+#: Relative band around the paper's 5.63e-2 for the headline claim.
+HEADLINE_BAND = 0.15
 
 
 def _spearman(rows, x, metric="e3_mean"):
@@ -51,8 +53,10 @@ def _attenuation(rows, x, metric="e3_mean"):
 
 def _att_text(att, x):
     first, last, ratio = att
-    return (f"first improvement {first:.2e}, last {last:.2e} over {x}; "
-            f"ratio first/last = {ratio:.2g}" if np.isfinite(ratio) else "ratio infinite")
+    text = f"mean error drop over the first step of {x} {first:.2e}, over the last {last:.2e}"
+    if last <= 0:
+        return text + " (the last step no longer improves)"
+    return text + f"; first/last = {ratio:.2g}"
 
 
 def _verdict_monotone(sps, sign):
@@ -131,10 +135,12 @@ def claims(rows) -> list[dict]:
     if hh:
         rms = np.mean([r["e3_rms"] for r in hh])
         mean = np.mean([r["e3_mean"] for r in hh])
-        within = [abs(x / PAPER_E3 - 1) <= 0.15 for x in (rms, mean)]
-        v = "holds" if all(within) else ("partly holds" if any(within) else "does not hold")
-        ev = (f"{len(hh)} runs: 3D error RMS {rms:.3e} ({rms / PAPER_E3 - 1:+.0%} from 5.63e-2), "
-              f"mean {mean:.3e} ({mean / PAPER_E3 - 1:+.0%}); band used: within 15%")
+        # The paper does not say mean or RMS; RMS is the reading the
+        # foundation's acceptance holds to 15%. Both are shown.
+        v = "holds" if abs(rms / PAPER_E3 - 1) <= HEADLINE_BAND else "does not hold"
+        ev = (f"{len(hh)} runs: 3D error RMS {rms:.3e} ({rms / PAPER_E3 - 1:+.1%} from 5.63e-2), "
+              f"mean {mean:.3e} ({mean / PAPER_E3 - 1:+.1%}); holds when the RMS is within "
+              f"{HEADLINE_BAND:.0%}")
     else:
         v, ev = "insufficient data", "no run at 900 nodes, 5000 patterns, 90 degrees"
     out.append({"claim": "Headline: 900 nodes, 5000 patterns, 90 degrees give a 3D error of 5.63e-2.",
@@ -212,7 +218,8 @@ def build_report(out, rows=None, *, meta=None) -> dict:
     md += [f"| {c['claim']} | {c['evidence']} | **{c['verdict']}** |" for c in cl]
     md += ["", f"Verdicts: a trend 'holds' when the Spearman rank correlation of the per-run errors with the "
            f"varied quantity has the claimed sign with p < {ALPHA}; 'attenuates' when the first step's "
-           "improvement of the mean error exceeds the last step's.", ""]
+           "improvement of the mean error exceeds the last step's (or the last step improves nothing); "
+           f"the headline holds when the mean RMS 3D error is within {HEADLINE_BAND:.0%} of 5.63e-2.", ""]
     md += ["## Panels", ""]
     for p in panels:
         md += [f"### {PANELS[p][4]}", "", f"![{p}]({p}.png)", "", f"[SVG]({p}.svg)", ""]

@@ -184,7 +184,8 @@ def cmd_experiment(args):
     )
     seconds = time.perf_counter() - t0
     meta = {
-        "Command": "jointsom experiment " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["experiment"] else "jointsom experiment",
+        "Command": (f"jointsom experiment {args.which} --reps {args.reps} --out {args.out} --executor {args.executor}"
+                    + (" --resume" if args.resume else "") + (" --quick" if args.quick else "")),
         "Repetitions": 2 if args.quick else args.reps,
         "Quick": args.quick,
         "Executor": args.executor + (f" ({args.workers} workers)" if args.workers else ""),

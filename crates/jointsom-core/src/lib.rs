@@ -15,6 +15,7 @@ pub mod constraint;
 pub mod error;
 pub mod kernels;
 pub mod quat;
+pub mod region;
 pub mod som;
 
 pub use error::{Error, Result};

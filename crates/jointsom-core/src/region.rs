@@ -1,0 +1,467 @@
+//! Exact valid regions beyond the circular cone, each with its exact
+//! validity test and nearest valid orientation (the ideal that learned
+//! constraints are measured against).
+//!
+//! A *swing region* restricts only the limb direction `v = q.rotate(axis)`
+//! to a region of the unit sphere; twist about the limb is free. For such a
+//! region the nearest valid orientation to `q` by rotation angle is
+//! `shortest_arc(v, p) * q`, with `p` the nearest point of the region to `v`
+//! on the sphere: any rotation taking `q` to an orientation whose limb is
+//! `p'` turns `v` onto `p'` and so has an angle of at least the arc from `v`
+//! to `p'`, and this one has exactly the arc to the nearest `p`. So each
+//! region needs only `contains(v)` and `nearest(v)` on the sphere.
+//!
+//! Regions here:
+//! * [`Cap`]: the circular cone (Lee's conic constraint);
+//! * [`EllipticCap`]: two half-angles about perpendicular tangent axes,
+//!   measured as swing angles (the log map at the rest axis);
+//! * [`CapMinusCap`]: a cap with a smaller offset cap removed (a kidney,
+//!   non-convex).
+
+use crate::error::{invalid, Result};
+use crate::quat::{Quat, Vec3};
+use std::f64::consts::PI;
+
+/// A region of limb directions on the unit sphere.
+pub trait SwingRegion: Sync + Send {
+    /// Whether the unit vector `v` lies in the (closed) region, within
+    /// [`crate::constraint::BOUNDARY_TOL`] radians.
+    fn contains(&self, v: Vec3) -> bool;
+
+    /// The nearest point of the region to the unit vector `v` (geodesic
+    /// distance); `v` itself when it is inside.
+    fn nearest(&self, v: Vec3) -> Vec3;
+
+    /// Geodesic distance (radians) from `v` to the region's boundary:
+    /// negative inside, positive outside.
+    fn signed_distance(&self, v: Vec3) -> f64;
+}
+
+fn unit(v: Vec3, name: &'static str) -> Result<Vec3> {
+    v.try_normalize()
+        .map_err(|_| invalid(name, "a finite non-zero 3-vector", format!("{v:?}")))
+}
+
+fn angle_param(name: &'static str, a: f64, lo: f64, hi: f64) -> Result<f64> {
+    if a.is_finite() && a >= lo && a <= hi {
+        Ok(a)
+    } else {
+        Err(invalid(name, format!("radians in [{lo}, {hi}]"), a))
+    }
+}
+
+/// The point at angle `theta` from `c` on the great circle from `c`
+/// through `v`; when `v` is `c` or its antipode the direction is undefined
+/// and [`Vec3::any_perpendicular`] of `c` is used.
+fn toward(c: Vec3, v: Vec3, theta: f64) -> Vec3 {
+    let perp = v - c.scale(c.dot(v));
+    let n = perp.norm();
+    let u = if n > 1e-300 { perp.scale(1.0 / n) } else { c.any_perpendicular() };
+    c.scale(theta.cos()) + u.scale(theta.sin())
+}
+
+/// A circular cap: directions within `radius` of `center`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cap {
+    center: Vec3,
+    radius: f64,
+}
+
+impl Cap {
+    /// # Errors
+    /// A zero or non-finite center, or a radius outside `[0, pi]`.
+    pub fn new(center: Vec3, radius: f64) -> Result<Cap> {
+        Ok(Cap { center: unit(center, "center")?, radius: angle_param("radius", radius, 0.0, PI)? })
+    }
+
+    pub fn center(&self) -> Vec3 {
+        self.center
+    }
+
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// The nearest point of the boundary circle to `v`.
+    pub fn nearest_on_circle(&self, v: Vec3) -> Vec3 {
+        toward(self.center, v, self.radius)
+    }
+}
+
+impl SwingRegion for Cap {
+    fn contains(&self, v: Vec3) -> bool {
+        self.center.angle_to(v) <= self.radius + crate::constraint::BOUNDARY_TOL
+    }
+
+    fn nearest(&self, v: Vec3) -> Vec3 {
+        if self.contains(v) {
+            v
+        } else {
+            self.nearest_on_circle(v)
+        }
+    }
+
+    fn signed_distance(&self, v: Vec3) -> f64 {
+        self.center.angle_to(v) - self.radius
+    }
+}
+
+/// An elliptic cap about `axis`: in swing coordinates (the log map at the
+/// axis, `theta * (cos phi e1 + sin phi e2)`), the region
+/// `(theta cos phi / a)^2 + (theta sin phi / b)^2 <= 1`, with `a` the swing
+/// half-angle towards `e1` and `b` towards `e2 = axis x e1`. Both half-angles
+/// are below pi, so the region never reaches the antipode.
+///
+/// The nearest point from outside has no closed form; it is found by a
+/// dense scan of the boundary (`SCAN` azimuths) refined by golden-section
+/// search in the best bracket: the distance is found to about 1e-12
+/// radians and the point to about 1e-8 (the distance is flat at its
+/// minimum). Tested against a dense brute force.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EllipticCap {
+    axis: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    a: f64,
+    b: f64,
+}
+
+const SCAN: usize = 720;
+
+impl EllipticCap {
+    /// `axis`: the rest direction; `toward`: any vector not parallel to it,
+    /// whose component perpendicular to `axis` is `e1`; `a`, `b`: half-angles
+    /// (radians, in `(0, pi)`) towards `e1` and `e2`.
+    ///
+    /// # Errors
+    /// Zero, non-finite or parallel directions; half-angles out of range.
+    pub fn new(axis: Vec3, toward: Vec3, a: f64, b: f64) -> Result<EllipticCap> {
+        let axis = unit(axis, "axis")?;
+        let t = unit(toward, "toward")?;
+        let perp = t - axis.scale(axis.dot(t));
+        if perp.norm() < 1e-9 {
+            return Err(invalid("toward", "a direction not parallel to the axis", format!("{toward:?}")));
+        }
+        let e1 = perp.scale(1.0 / perp.norm());
+        let e2 = axis.cross(e1);
+        let a = angle_param("a", a, 1e-9, PI - 1e-9)?;
+        let b = angle_param("b", b, 1e-9, PI - 1e-9)?;
+        Ok(EllipticCap { axis, e1, e2, a, b })
+    }
+
+    /// Swing coordinates of `v`: (angle from the axis, azimuth from e1).
+    fn polar(&self, v: Vec3) -> (f64, f64) {
+        let theta = self.axis.angle_to(v);
+        let phi = v.dot(self.e2).atan2(v.dot(self.e1));
+        (theta, phi)
+    }
+
+    /// The boundary's angle from the axis at azimuth `phi`.
+    pub fn boundary_angle(&self, phi: f64) -> f64 {
+        let (s, c) = phi.sin_cos();
+        1.0 / ((c / self.a).powi(2) + (s / self.b).powi(2)).sqrt()
+    }
+
+    /// The boundary point at azimuth `phi`.
+    pub fn boundary_point(&self, phi: f64) -> Vec3 {
+        let (s, c) = phi.sin_cos();
+        let theta = self.boundary_angle(phi);
+        self.axis.scale(theta.cos()) + (self.e1.scale(c) + self.e2.scale(s)).scale(theta.sin())
+    }
+
+    /// The nearest boundary point to `v` and its distance.
+    pub fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+        let dist = |phi: f64| self.boundary_point(phi).angle_to(v);
+        let step = 2.0 * PI / SCAN as f64;
+        let (mut best_i, mut best_d) = (0usize, f64::INFINITY);
+        for i in 0..SCAN {
+            let d = dist(i as f64 * step);
+            if d < best_d {
+                best_i = i;
+                best_d = d;
+            }
+        }
+        // Golden-section search in the bracket around the best sample.
+        let (mut lo, mut hi) = ((best_i as f64 - 1.0) * step, (best_i as f64 + 1.0) * step);
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut x1, mut x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        let (mut f1, mut f2) = (dist(x1), dist(x2));
+        for _ in 0..80 {
+            if f1 < f2 {
+                hi = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = hi - g * (hi - lo);
+                f1 = dist(x1);
+            } else {
+                lo = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = lo + g * (hi - lo);
+                f2 = dist(x2);
+            }
+        }
+        let phi = 0.5 * (lo + hi);
+        let p = self.boundary_point(phi);
+        let d = p.angle_to(v);
+        if d <= best_d {
+            (p, d)
+        } else {
+            (self.boundary_point(best_i as f64 * step), best_d)
+        }
+    }
+}
+
+impl SwingRegion for EllipticCap {
+    fn contains(&self, v: Vec3) -> bool {
+        let (theta, phi) = self.polar(v);
+        theta <= self.boundary_angle(phi) + crate::constraint::BOUNDARY_TOL
+    }
+
+    fn nearest(&self, v: Vec3) -> Vec3 {
+        if self.contains(v) {
+            v
+        } else {
+            self.nearest_on_boundary(v).0
+        }
+    }
+
+    fn signed_distance(&self, v: Vec3) -> f64 {
+        let d = self.nearest_on_boundary(v).1;
+        if self.contains(v) {
+            -d
+        } else {
+            d
+        }
+    }
+}
+
+/// A cap with a smaller cap removed: `outer` minus the open interior of
+/// `hole` (a kidney shape when the hole bites into the outer cap's edge).
+/// Non-convex. The nearest point from outside is exact: it lies on one of
+/// the boundary arcs (the outer circle outside the hole, the hole's circle
+/// inside the outer cap), at the arc's nearest point or at an endpoint
+/// where the two circles cross.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CapMinusCap {
+    outer: Cap,
+    hole: Cap,
+}
+
+impl CapMinusCap {
+    /// # Errors
+    /// Bad caps, or a hole that swallows the whole outer cap.
+    pub fn new(outer: Cap, hole: Cap) -> Result<CapMinusCap> {
+        let gap = outer.center.angle_to(hole.center);
+        if hole.radius >= gap + outer.radius {
+            return Err(invalid("hole", "a cap that leaves part of the outer cap", "one covering all of it"));
+        }
+        Ok(CapMinusCap { outer, hole })
+    }
+
+    pub fn outer(&self) -> Cap {
+        self.outer
+    }
+
+    pub fn hole(&self) -> Cap {
+        self.hole
+    }
+
+    fn in_hole_open(&self, v: Vec3) -> bool {
+        self.hole.center.angle_to(v) < self.hole.radius - crate::constraint::BOUNDARY_TOL
+    }
+
+    /// Where the two boundary circles cross (0 or 2 points).
+    fn crossings(&self) -> Vec<Vec3> {
+        // Points p with p.c1 = cos r1 and p.c2 = cos r2 on the unit sphere.
+        let (c1, c2) = (self.outer.center, self.hole.center);
+        let (h1, h2) = (self.outer.radius.cos(), self.hole.radius.cos());
+        let d = c1.dot(c2);
+        let det = 1.0 - d * d;
+        if det < 1e-15 {
+            return Vec::new();
+        }
+        let alpha = (h1 - h2 * d) / det;
+        let beta = (h2 - h1 * d) / det;
+        let base = c1.scale(alpha) + c2.scale(beta);
+        let rest = 1.0 - base.norm_squared();
+        if rest < 0.0 {
+            return Vec::new();
+        }
+        let n = c1.cross(c2);
+        let n = n.scale(1.0 / n.norm());
+        let t = rest.sqrt();
+        vec![base + n.scale(t), base - n.scale(t)]
+    }
+
+    /// The nearest boundary point to `v` and its distance.
+    pub fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+        let mut cands: Vec<Vec3> = self.crossings();
+        let p1 = self.outer.nearest_on_circle(v);
+        if !self.in_hole_open(p1) {
+            cands.push(p1);
+        }
+        let p2 = self.hole.nearest_on_circle(v);
+        if self.outer.contains(p2) {
+            cands.push(p2);
+        }
+        // The nearest point of a circle arc is its projection or an
+        // endpoint; the farthest-point branch of each circle is never the
+        // answer, but if a projection was cut away the endpoints cover it.
+        cands
+            .into_iter()
+            .map(|p| (p, p.angle_to(v)))
+            .fold((v, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best })
+    }
+}
+
+impl SwingRegion for CapMinusCap {
+    fn contains(&self, v: Vec3) -> bool {
+        self.outer.contains(v) && !self.in_hole_open(v)
+    }
+
+    fn nearest(&self, v: Vec3) -> Vec3 {
+        if self.contains(v) {
+            v
+        } else {
+            self.nearest_on_boundary(v).0
+        }
+    }
+
+    fn signed_distance(&self, v: Vec3) -> f64 {
+        let d = self.nearest_on_boundary(v).1;
+        if self.contains(v) {
+            -d
+        } else {
+            d
+        }
+    }
+}
+
+/// A swing region as a joint constraint: the limb (`axis` rotated by `q`)
+/// must lie in the region; twist is free.
+#[derive(Clone, Copy, Debug)]
+pub struct SwingConstraint<R: SwingRegion> {
+    axis: Vec3,
+    region: R,
+}
+
+impl<R: SwingRegion> SwingConstraint<R> {
+    /// # Errors
+    /// A zero or non-finite axis.
+    pub fn new(axis: Vec3, region: R) -> Result<Self> {
+        Ok(SwingConstraint { axis: unit(axis, "axis")?, region })
+    }
+
+    pub fn region(&self) -> &R {
+        &self.region
+    }
+
+    /// # Preconditions
+    /// `q` has unit length (likewise below).
+    pub fn is_valid(&self, q: Quat) -> bool {
+        self.region.contains(q.rotate(self.axis))
+    }
+
+    /// The nearest valid orientation by rotation angle: `q` itself (bit for
+    /// bit) when valid, else the shortest arc that moves the limb onto the
+    /// region's nearest point, applied after `q`.
+    pub fn correct(&self, q: Quat) -> Quat {
+        let v = q.rotate(self.axis);
+        if self.region.contains(v) {
+            return q;
+        }
+        let p = self.region.nearest(v);
+        (Quat::shortest_arc(v, p) * q).try_normalize().unwrap_or(q)
+    }
+
+    /// Signed rotation-angle distance to the boundary (negative inside).
+    pub fn signed_distance(&self, q: Quat) -> f64 {
+        self.region.signed_distance(q.rotate(self.axis))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(theta: f64, phi: f64) -> Vec3 {
+        Vec3::new(theta.cos(), theta.sin() * phi.cos(), theta.sin() * phi.sin())
+    }
+
+    fn brute_nearest<R: SwingRegion>(r: &R, v: Vec3, n: usize) -> f64 {
+        // Dense scan of a fine spherical grid of region points.
+        let mut best = f64::INFINITY;
+        for i in 0..n {
+            for j in 0..n {
+                let p = dir(PI * (i as f64 + 0.5) / n as f64, 2.0 * PI * j as f64 / n as f64);
+                if r.contains(p) {
+                    best = best.min(p.angle_to(v));
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn elliptic_cap_with_equal_axes_is_the_circular_cap() {
+        let e = EllipticCap::new(Vec3::X, Vec3::Y, 1.0, 1.0).unwrap();
+        let c = Cap::new(Vec3::X, 1.0).unwrap();
+        for k in 0..200 {
+            let v = dir(0.013 * k as f64 + 0.2, 0.7 * k as f64);
+            assert_eq!(e.contains(v), c.contains(v));
+            // The distance is flat at the optimum, so the point is found to
+            // ~1e-8 while its distance agrees to ~1e-15.
+            assert!((e.nearest(v) - c.nearest(v)).norm() < 1e-7, "k {k}");
+            assert!((e.nearest(v).angle_to(v) - c.nearest(v).angle_to(v)).abs() < 1e-12, "k {k}");
+        }
+    }
+
+    #[test]
+    fn elliptic_cap_nearest_matches_brute_force() {
+        let e = EllipticCap::new(Vec3::X, Vec3::new(0.0, 1.0, 0.3), 1.2, 0.5).unwrap();
+        for k in 0..12 {
+            let v = dir(0.3 + 0.22 * k as f64, 1.1 * k as f64);
+            if e.contains(v) {
+                continue;
+            }
+            let got = e.nearest(v).angle_to(v);
+            let want = brute_nearest(&e, v, 500);
+            assert!(got <= want + 1e-9 && want - got < 0.02, "k {k}: {got} vs {want}");
+            assert!(e.contains(e.nearest(v)));
+        }
+    }
+
+    #[test]
+    fn kidney_nearest_matches_brute_force_and_is_valid() {
+        let outer = Cap::new(Vec3::X, 1.4).unwrap();
+        let hole = Cap::new(dir(1.3, 0.0), 0.6).unwrap();
+        let k = CapMinusCap::new(outer, hole).unwrap();
+        assert!(!k.contains(dir(1.2, 0.0)) && k.contains(dir(0.3, 0.0)) && k.contains(dir(1.2, PI)));
+        for i in 0..16 {
+            let v = dir(0.2 + 0.18 * i as f64, 0.4 * i as f64 - 1.0);
+            let n = k.nearest(v);
+            assert!(k.contains(n), "i {i}");
+            if !k.contains(v) {
+                let got = n.angle_to(v);
+                let want = brute_nearest(&k, v, 500);
+                assert!(got <= want + 1e-9 && want - got < 0.02, "i {i}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn swing_constraint_corrects_by_the_limb_arc_and_keeps_valid_bits() {
+        let c = SwingConstraint::new(Vec3::X, Cap::new(Vec3::X, 0.8).unwrap()).unwrap();
+        let q = Quat::from_axis_angle(Vec3::new(0.0, 0.6, 0.8), 2.0) * Quat::from_axis_angle(Vec3::X, 0.5);
+        let r = c.correct(q);
+        assert!(c.is_valid(r));
+        assert!((q.angle_to(r) - (2.0 - 0.8)).abs() < 1e-12);
+        // Same as Lee's clamp for the circular cone.
+        let lee = crate::constraint::ConeConstraint::new(Vec3::X, 0.8).unwrap().correct(q);
+        assert!(r.angle_to(lee) < 1e-12);
+        let inside = Quat::from_axis_angle(Vec3::Z, 0.3);
+        assert_eq!(c.correct(inside).to_array(), inside.to_array());
+        assert!(c.signed_distance(inside) < 0.0 && c.signed_distance(q) > 0.0);
+    }
+}

@@ -19,7 +19,7 @@
 //! it. Queries choose with [`SignMode`] how to treat that.
 
 use crate::error::{invalid, Error, Result};
-use crate::kernels::{argmin_sq_dist, Kernel, Weights};
+use crate::kernels::{argmin_sq_dist_screened, nudge, Column, Kernel, Weights, Weights32};
 use crate::quat::{check_all, Quat};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -174,7 +174,7 @@ impl Schedule {
             ));
         }
         let nonneg = |name: &'static str, v: f64| -> Result<()> {
-            if v.is_finite() && v >= 0.0 && v < 1e6 {
+            if v.is_finite() && (0.0..1e6).contains(&v) {
                 Ok(())
             } else {
                 Err(invalid(name, "a finite number in [0, 1e6)", v))
@@ -337,16 +337,39 @@ const PAD: usize = 16;
 /// Weights are stored as four component arrays (structure of arrays) so the
 /// winner search runs over contiguous memory, with the fastest
 /// [`Kernel`] this CPU supports (all kernels give identical answers).
-#[derive(Clone, Debug, PartialEq)]
+/// f32 copies of the arrays, kept in sync, serve the screening kernels.
+#[derive(Clone, Debug)]
 pub struct Som {
     lattice: Lattice,
     kernel: Kernel,
     /// Real node count; the component arrays are padded past it.
     n: usize,
-    wx: Vec<f64>,
-    wy: Vec<f64>,
-    wz: Vec<f64>,
-    ww: Vec<f64>,
+    wx: Column<f64>,
+    wy: Column<f64>,
+    wz: Column<f64>,
+    ww: Column<f64>,
+    /// `w? as f32`, element for element (padding: +inf too).
+    fx: Column<f32>,
+    fy: Column<f32>,
+    fz: Column<f32>,
+    fw: Column<f32>,
+    /// An upper bound on `|component|` of every real node's weights: exact
+    /// at construction, raised (never lowered) as nodes move.
+    max_abs: f64,
+}
+
+/// Equal lattice, kernel and weights; the f32 copies and `max_abs` are
+/// derived caches and do not take part.
+impl PartialEq for Som {
+    fn eq(&self, other: &Som) -> bool {
+        self.lattice == other.lattice
+            && self.kernel == other.kernel
+            && self.n == other.n
+            && self.wx == other.wx
+            && self.wy == other.wy
+            && self.wz == other.wz
+            && self.ww == other.ww
+    }
 }
 
 impl Som {
@@ -369,19 +392,25 @@ impl Som {
         // Pad to a whole number of SIMD blocks with +inf weights: their
         // distance is +inf, so they never win and the kernels need no tail.
         let padded = prototypes.len().div_ceil(PAD) * PAD;
-        let column = |f: fn(&Quat) -> f64| -> Vec<f64> {
-            let mut v: Vec<f64> = prototypes.iter().map(f).collect();
-            v.resize(padded, f64::INFINITY);
-            v
-        };
+        let column = |f: fn(&Quat) -> f64| Column::padded(prototypes.iter().map(f), padded, f64::INFINITY);
+        let (wx, wy, wz, ww) = (column(|p| p.x), column(|p| p.y), column(|p| p.z), column(|p| p.w));
+        let single = |v: &Column<f64>| Column::padded(v.iter().map(|&c| c as f32), padded, f32::INFINITY);
+        let max_abs = prototypes
+            .iter()
+            .fold(0.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()).max(p.z.abs()).max(p.w.abs()));
         Ok(Som {
             lattice,
             kernel: Kernel::detect(),
             n: prototypes.len(),
-            wx: column(|p| p.x),
-            wy: column(|p| p.y),
-            wz: column(|p| p.z),
-            ww: column(|p| p.w),
+            fx: single(&wx),
+            fy: single(&wy),
+            fz: single(&wz),
+            fw: single(&ww),
+            wx,
+            wy,
+            wz,
+            ww,
+            max_abs,
         })
     }
 
@@ -412,7 +441,8 @@ impl Som {
     #[inline]
     pub fn winner_strict(&self, q: Quat) -> (usize, f64) {
         let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
-        argmin_sq_dist(self.kernel, w, q.to_array())
+        let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
+        argmin_sq_dist_screened(self.kernel, w, Some(s), q.to_array())
     }
 
     /// The winner-search kernel in use.
@@ -515,11 +545,42 @@ impl Som {
         Ok(bad as f64 / qs.len() as f64)
     }
 
+    /// Moves nodes `span` towards `x` by `lr`, `w += lr * (x - w)`, and
+    /// refreshes their f32 copies.
+    #[inline(always)]
+    fn move_span(&mut self, span: std::ops::Range<usize>, x: Quat, lr: f64) {
+        let w = [
+            &mut self.wx[span.clone()],
+            &mut self.wy[span.clone()],
+            &mut self.wz[span.clone()],
+            &mut self.ww[span.clone()],
+        ];
+        let f = [
+            &mut self.fx[span.clone()],
+            &mut self.fy[span.clone()],
+            &mut self.fz[span.clone()],
+            &mut self.fw[span],
+        ];
+        nudge(self.kernel, w, f, x.to_array(), lr);
+    }
+
     /// One pattern presentation: find the winner, move its neighbourhood.
     /// Returns the winner.
     #[inline]
     fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
         let (win, _) = self.winner_strict(x);
+        // Keep `max_abs` a bound for the f32 screen without looking at the
+        // moved weights: for `lr` in [0, 1] each new component is the convex
+        // mix `(1 - lr) w + lr x` plus rounding, and three f64 roundings
+        // (v = 2^-53) give `|w'| <= max(|w|, |x|) (1 + 5v + O(v^2))`, below
+        // `max(max_abs, |x|) (1 + 2^-50)` even after that product rounds.
+        // (Underflow only adds errors far below the screen's 2^-40 floor.)
+        // The bound grows by a factor 1 + 2^-50 per presentation, 1e-7 over
+        // 1e9 presentations; it does not depend on the winner, so it stays
+        // off the search's critical path.
+        debug_assert!((0.0..=1.0).contains(&lr));
+        let xm = x.x.abs().max(x.y.abs()).max(x.z.abs().max(x.w.abs()));
+        self.max_abs = self.max_abs.max(xm) * (1.0 + 4.0 * f64::EPSILON);
         if radius == 0 {
             // Winner only (most epochs): skip the lattice arithmetic, whose
             // integer divisions cost as much as a small map's search.
@@ -527,6 +588,8 @@ impl Som {
             self.wy[win] += lr * (x.y - self.wy[win]);
             self.wz[win] += lr * (x.z - self.wz[win]);
             self.ww[win] += lr * (x.w - self.ww[win]);
+            (self.fx[win], self.fy[win]) = (self.wx[win] as f32, self.wy[win] as f32);
+            (self.fz[win], self.fw[win]) = (self.wz[win] as f32, self.ww[win] as f32);
             return win;
         }
         let l = self.lattice;
@@ -537,12 +600,7 @@ impl Som {
         for li in layers {
             for ri in rows.clone() {
                 let base = (li * l.rows + ri) * l.cols;
-                for i in (base + *cols.start())..=(base + *cols.end()) {
-                    self.wx[i] += lr * (x.x - self.wx[i]);
-                    self.wy[i] += lr * (x.y - self.wy[i]);
-                    self.wz[i] += lr * (x.z - self.wz[i]);
-                    self.ww[i] += lr * (x.w - self.ww[i]);
-                }
+                self.move_span((base + *cols.start())..(base + *cols.end() + 1), x, lr);
             }
         }
         win
@@ -731,21 +789,90 @@ mod tests {
 
     #[test]
     fn every_kernel_trains_bit_identical_maps() {
-        let data: Vec<Quat> = (0..400)
+        let circle: Vec<Quat> = (0..400)
             .map(|i| {
                 let a = i as f64 * 0.37;
                 Quat::from_xyzw(0.0, 0.5 * a.sin(), 0.5 * a.cos(), 1.0).try_normalize().unwrap()
             })
             .collect();
-        for lattice in [Lattice::grid(7, 9), Lattice::cube(3, 3, 3)] {
-            let p = SomParams { lattice, ..SomParams::default() };
-            let (want, ws) = train_with_kernel(&p, &data, 5, Kernel::Scalar, &mut |_| true).unwrap();
+        let spiral = spiral(600);
+        // Small, padded, 3-D and larger maps; the larger ones stop early
+        // (many near-duplicate nodes, so the f32 screens' slow paths run).
+        let runs = [
+            (Lattice::grid(7, 9), 10_000, &circle),
+            (Lattice::cube(3, 3, 3), 10_000, &circle),
+            (Lattice::grid(1, 1), 50, &spiral),
+            (Lattice::grid(7, 9), 300, &spiral),
+            (Lattice::cube(3, 3, 3), 300, &spiral),
+            (Lattice::grid(17, 19), 60, &spiral),
+            (Lattice::grid(30, 30), 25, &spiral),
+        ];
+        for (lattice, max_epochs, data) in runs {
+            let p = SomParams { lattice, max_epochs, ..SomParams::default() };
+            let (want, ws) = train_with_kernel(&p, data, 5, Kernel::Scalar, &mut |_| true).unwrap();
+            if lattice.len() >= 300 {
+                let mut distinct = ws.winners.clone();
+                distinct.sort_unstable();
+                distinct.dedup();
+                assert!(distinct.len() >= lattice.len() / 3, "{lattice:?}: {} winners", distinct.len());
+            }
+            let bits = |som: &Som| -> Vec<[u64; 4]> {
+                som.prototypes().iter().map(|q| q.to_array().map(f64::to_bits)).collect()
+            };
             for k in Kernel::available() {
-                let (got, gs) = train_with_kernel(&p, &data, 5, k, &mut |_| true).unwrap();
-                assert_eq!(got.prototypes(), want.prototypes(), "kernel {}", k.name());
-                assert_eq!(gs, ws);
+                let (got, gs) = train_with_kernel(&p, data, 5, k, &mut |_| true).unwrap();
+                assert_eq!(bits(&got), bits(&want), "kernel {} lattice {lattice:?}", k.name());
+                assert_eq!(gs, ws, "kernel {} lattice {lattice:?}", k.name());
+                got.check_f32_copies();
+                // Queries, both sign modes, agree too (index and distance bits).
+                for q in data.iter().step_by(7) {
+                    for mode in [SignMode::Strict, SignMode::Nearest] {
+                        let (a, b) = (got.winner(*q, mode), want.winner(*q, mode));
+                        assert_eq!((a.index, a.dist2.to_bits(), a.flipped), (b.index, b.dist2.to_bits(), b.flipped));
+                    }
+                }
             }
         }
+    }
+
+    /// A spiral over a hemisphere of limb directions, as in the benches.
+    fn spiral(n: usize) -> Vec<Quat> {
+        use crate::quat::Vec3;
+        (0..n)
+            .map(|i| {
+                let cx = 1.0 - (i as f64 + 0.5) / n as f64;
+                let (s, phi) = ((1.0 - cx * cx).sqrt(), i as f64 * 2.399_963_229_728_653);
+                Quat::shortest_arc(Vec3::X, Vec3::new(cx, s * phi.cos(), s * phi.sin()))
+            })
+            .collect()
+    }
+
+    impl Som {
+        /// The f32 copies are the f64 weights rounded, and `max_abs` bounds
+        /// every real node's components.
+        fn check_f32_copies(&self) {
+            let cols = [(&self.wx, &self.fx), (&self.wy, &self.fy), (&self.wz, &self.fz), (&self.ww, &self.fw)];
+            for (w, f) in cols {
+                assert_eq!(w.len(), f.len());
+                for (a, b) in w.iter().zip(f.iter()) {
+                    assert_eq!((*a as f32).to_bits(), b.to_bits());
+                }
+                assert!(w[..self.n].iter().all(|c| c.abs() <= self.max_abs));
+                assert!(w[self.n..].iter().all(|c| *c == f64::INFINITY));
+            }
+        }
+    }
+
+    #[test]
+    fn f32_copies_follow_every_update() {
+        let data = spiral(500);
+        let p = SomParams { lattice: Lattice::cube(6, 7, 2), max_epochs: 40, ..SomParams::default() };
+        let (som, summary) = train(&p, &data, 3, &mut |_| true).unwrap();
+        assert!(summary.n_epochs > 10, "{summary:?}");
+        som.check_f32_copies();
+        let from = Som::from_prototypes(som.lattice(), &som.prototypes()).unwrap();
+        from.check_f32_copies();
+        assert_eq!(from, som);
     }
 
     #[test]

@@ -28,13 +28,29 @@ pub trait SwingRegion: Sync + Send {
     /// [`crate::constraint::BOUNDARY_TOL`] radians.
     fn contains(&self, v: Vec3) -> bool;
 
-    /// The nearest point of the region to the unit vector `v` (geodesic
-    /// distance); `v` itself when it is inside.
-    fn nearest(&self, v: Vec3) -> Vec3;
+    /// The nearest point of the region's boundary to the unit vector `v`
+    /// and its geodesic distance (radians).
+    fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64);
+
+    /// The nearest point of the region to `v`: `v` itself when inside.
+    fn nearest(&self, v: Vec3) -> Vec3 {
+        if self.contains(v) {
+            v
+        } else {
+            self.nearest_on_boundary(v).0
+        }
+    }
 
     /// Geodesic distance (radians) from `v` to the region's boundary:
     /// negative inside, positive outside.
-    fn signed_distance(&self, v: Vec3) -> f64;
+    fn signed_distance(&self, v: Vec3) -> f64 {
+        let d = self.nearest_on_boundary(v).1;
+        if self.contains(v) {
+            -d
+        } else {
+            d
+        }
+    }
 }
 
 fn unit(v: Vec3, name: &'static str) -> Result<Vec3> {
@@ -93,12 +109,9 @@ impl SwingRegion for Cap {
         self.center.angle_to(v) <= self.radius + crate::constraint::BOUNDARY_TOL
     }
 
-    fn nearest(&self, v: Vec3) -> Vec3 {
-        if self.contains(v) {
-            v
-        } else {
-            self.nearest_on_circle(v)
-        }
+    fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+        let p = self.nearest_on_circle(v);
+        (p, p.angle_to(v))
     }
 
     fn signed_distance(&self, v: Vec3) -> f64 {
@@ -170,7 +183,7 @@ impl EllipticCap {
     }
 
     /// The nearest boundary point to `v` and its distance.
-    pub fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+    fn boundary_nearest(&self, v: Vec3) -> (Vec3, f64) {
         let dist = |phi: f64| self.boundary_point(phi).angle_to(v);
         let step = 2.0 * PI / SCAN as f64;
         let (mut best_i, mut best_d) = (0usize, f64::INFINITY);
@@ -218,21 +231,9 @@ impl SwingRegion for EllipticCap {
         theta <= self.boundary_angle(phi) + crate::constraint::BOUNDARY_TOL
     }
 
-    fn nearest(&self, v: Vec3) -> Vec3 {
-        if self.contains(v) {
-            v
-        } else {
-            self.nearest_on_boundary(v).0
-        }
-    }
 
-    fn signed_distance(&self, v: Vec3) -> f64 {
-        let d = self.nearest_on_boundary(v).1;
-        if self.contains(v) {
-            -d
-        } else {
-            d
-        }
+    fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+        self.boundary_nearest(v)
     }
 }
 
@@ -295,7 +296,7 @@ impl CapMinusCap {
     }
 
     /// The nearest boundary point to `v` and its distance.
-    pub fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+    fn boundary_nearest(&self, v: Vec3) -> (Vec3, f64) {
         let mut cands: Vec<Vec3> = self.crossings();
         let p1 = self.outer.nearest_on_circle(v);
         if !self.in_hole_open(p1) {
@@ -320,21 +321,9 @@ impl SwingRegion for CapMinusCap {
         self.outer.contains(v) && !self.in_hole_open(v)
     }
 
-    fn nearest(&self, v: Vec3) -> Vec3 {
-        if self.contains(v) {
-            v
-        } else {
-            self.nearest_on_boundary(v).0
-        }
-    }
 
-    fn signed_distance(&self, v: Vec3) -> f64 {
-        let d = self.nearest_on_boundary(v).1;
-        if self.contains(v) {
-            -d
-        } else {
-            d
-        }
+    fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
+        self.boundary_nearest(v)
     }
 }
 

@@ -10,7 +10,13 @@ active rotations. The limb's rest axis is +x unless an ``axis`` is given.
 
 __version__ = "0.1.0"
 
-from .constraint import BOUNDARY_TOL, ConeConstraint
+from .constraint import (
+    BOUNDARY_TOL,
+    ConeConstraint,
+    ConeMinusConeConstraint,
+    EllipticConeConstraint,
+    SwingTwistConstraint,
+)
 from .errors import (
     DataFileError,
     InvalidParameterError,
@@ -43,6 +49,9 @@ __all__ = [
     "__version__",
     "QuaternionSOM",
     "ConeConstraint",
+    "EllipticConeConstraint",
+    "ConeMinusConeConstraint",
+    "SwingTwistConstraint",
     "BOUNDARY_TOL",
     "evaluate",
     "sample_cone",

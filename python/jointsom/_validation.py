@@ -158,8 +158,12 @@ def output_rows(arr: np.ndarray, single: bool):
 
 
 def as_axis(axis, name: str = "axis") -> tuple[float, float, float]:
-    """A finite non-zero 3-vector, normalised, as a tuple."""
-    v, single = as_vectors(axis, name=name, normalize=True)
+    """A finite non-zero 3-vector, normalised (silently: an axis is a
+    direction, its length carries nothing), as a tuple."""
+    v, single = as_vectors(axis, name=name, normalize=False)
+    if not (v != 0).any():
+        raise InvalidQuaternionError(f"{name} is all zeros: expected a non-zero 3-vector (x, y, z).")
+    v = _normalize_vectors(v)
     if not single:
         raise InvalidParameterError(f"Expected {name} as one 3-vector (x, y, z), got shape {np.shape(axis)}.")
     return tuple(float(c) for c in v[0])

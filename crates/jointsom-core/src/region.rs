@@ -454,3 +454,244 @@ mod tests {
         assert!(c.signed_distance(inside) < 0.0 && c.signed_distance(q) > 0.0);
     }
 }
+
+/// Swing plus twist (Lee's conic and axial constraints together): the
+/// limb within `max_swing` of `axis`, and the twist about the limb (the
+/// twist part of the swing-twist split about `axis`) within
+/// `[twist_min, twist_max]`. The valid set is three-dimensional.
+///
+/// The nearest valid orientation by rotation angle has no closed form. It
+/// maximises `|<q, s(theta, phi) t(tau)>|` over swings `s` of angle
+/// `theta <= max_swing` at azimuth `phi` and twists `t(tau)` in range. For a
+/// fixed swing the best twist is closed form (the dot product is
+/// `A cos(tau/2) + B sin(tau/2)`), so the search runs over the swing only:
+/// a grid of `GRID_THETA x GRID_PHI` swings, then a pattern search refining
+/// the best few to about 1e-10 radians. Tests check it against a dense
+/// brute force over all three parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SwingTwist {
+    axis: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    max_swing: f64,
+    twist_min: f64,
+    twist_max: f64,
+}
+
+const GRID_THETA: usize = 16;
+const GRID_PHI: usize = 32;
+
+impl SwingTwist {
+    /// # Errors
+    /// A bad axis, a swing outside `[0, pi]`, or a twist range not within
+    /// `[-pi, pi]` with `twist_min <= twist_max`.
+    pub fn new(axis: Vec3, max_swing: f64, twist_min: f64, twist_max: f64) -> Result<SwingTwist> {
+        let axis = unit(axis, "axis")?;
+        let max_swing = angle_param("max_swing", max_swing, 0.0, PI)?;
+        let twist_min = angle_param("twist_min", twist_min, -PI, PI)?;
+        let twist_max = angle_param("twist_max", twist_max, -PI, PI)?;
+        if twist_min > twist_max {
+            return Err(invalid("twist_min", format!("at most twist_max ({twist_max})"), twist_min));
+        }
+        let e1 = axis.any_perpendicular();
+        let e2 = axis.cross(e1);
+        Ok(SwingTwist { axis, e1, e2, max_swing, twist_min, twist_max })
+    }
+
+    /// The swing angle (radians, `[0, pi]`) and twist angle (`(-pi, pi]`).
+    pub fn angles(&self, q: Quat) -> (f64, f64) {
+        (self.axis.angle_to(q.rotate(self.axis)), q.twist_angle(self.axis))
+    }
+
+    /// # Preconditions
+    /// `q` has unit length (likewise below).
+    pub fn is_valid(&self, q: Quat) -> bool {
+        let (s, t) = self.angles(q);
+        let tol = crate::constraint::BOUNDARY_TOL;
+        s <= self.max_swing + tol && t >= self.twist_min - tol && t <= self.twist_max + tol
+    }
+
+    /// Clamps swing and twist separately (the engine-style correction: what
+    /// a PhysX/Unity/Unreal joint limit does). Valid input unchanged.
+    pub fn clamp_separately(&self, q: Quat) -> Quat {
+        if self.is_valid(q) {
+            return q;
+        }
+        let (swing, _) = q.swing_twist(self.axis);
+        let (theta, tw) = self.angles(q);
+        let v = swing.vector();
+        let s = if theta > self.max_swing && v.norm() > 0.0 {
+            Quat::from_axis_angle(v.scale(1.0 / v.norm()), self.max_swing)
+        } else {
+            swing
+        };
+        let t = Quat::from_axis_angle(self.axis, tw.clamp(self.twist_min, self.twist_max));
+        let r = s * t;
+        if r.dot(q) < 0.0 {
+            -r
+        } else {
+            r
+        }
+    }
+
+    fn swing_quat(&self, theta: f64, phi: f64) -> Quat {
+        let (sp, cp) = phi.sin_cos();
+        let u = self.e1.scale(cp) + self.e2.scale(sp);
+        // The swing axis is perpendicular to both the rest axis and the limb
+        // direction (cos theta a + sin theta u): a x u.
+        Quat::from_axis_angle(self.axis.cross(u), theta)
+    }
+
+    /// Best `|<q, s t(tau)>|` over the twist range, for the swing `s`.
+    fn best_twist(&self, q: Quat, s: Quat) -> (f64, f64) {
+        let a = Quat::from_xyzw(self.axis.x, self.axis.y, self.axis.z, 0.0);
+        let (ca, cb) = (q.dot(s), q.dot(s * a));
+        // f(tau) = A cos(tau/2) + B sin(tau/2) = R cos(tau/2 - psi); |f| peaks
+        // at tau = 2 psi (mod 2 pi for |f|); otherwise at an end of the range.
+        let psi = cb.atan2(ca);
+        let f = |tau: f64| (ca * (0.5 * tau).cos() + cb * (0.5 * tau).sin()).abs();
+        let mut best = (self.twist_min, f(self.twist_min));
+        for tau in [self.twist_max, 2.0 * psi, 2.0 * psi - 2.0 * PI, 2.0 * psi + 2.0 * PI, 2.0 * psi - 4.0 * PI] {
+            if tau >= self.twist_min && tau <= self.twist_max {
+                let v = f(tau);
+                if v > best.1 {
+                    best = (tau, v);
+                }
+            }
+        }
+        best
+    }
+
+    fn objective(&self, q: Quat, theta: f64, phi: f64) -> f64 {
+        self.best_twist(q, self.swing_quat(theta.clamp(0.0, self.max_swing), phi)).1
+    }
+
+    /// The nearest valid orientation by rotation angle (valid `q` unchanged,
+    /// bit for bit), in the hemisphere of `q`.
+    pub fn correct(&self, q: Quat) -> Quat {
+        if self.is_valid(q) {
+            return q;
+        }
+        let r = self.max_swing;
+        let mut seeds: Vec<(f64, f64, f64)> = Vec::with_capacity(GRID_THETA * GRID_PHI + 2);
+        for i in 0..=GRID_THETA {
+            let theta = r * i as f64 / GRID_THETA as f64;
+            let nphi = if i == 0 { 1 } else { GRID_PHI };
+            for j in 0..nphi {
+                let phi = 2.0 * PI * j as f64 / GRID_PHI as f64;
+                seeds.push((self.objective(q, theta, phi), theta, phi));
+            }
+        }
+        // The separate clamp's swing is a good seed too.
+        let (cs, _) = self.clamp_separately(q).swing_twist(self.axis);
+        let lv = cs.rotate(self.axis);
+        let th = self.axis.angle_to(lv).min(r);
+        let ph = lv.dot(self.e2).atan2(lv.dot(self.e1));
+        seeds.push((self.objective(q, th, ph), th, ph));
+        seeds.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal));
+        let mut best = seeds[0];
+        for &(f0, t0, p0) in seeds.iter().take(4) {
+            let (mut f, mut t, mut p) = (f0, t0, p0);
+            let (mut dt, mut dp) = (r / GRID_THETA as f64, 2.0 * PI / GRID_PHI as f64);
+            while dt > 1e-12 || dp > 1e-12 {
+                let mut moved = false;
+                for (nt, np) in [(t + dt, p), (t - dt, p), (t, p + dp), (t, p - dp)] {
+                    let nt = nt.clamp(0.0, r);
+                    let v = self.objective(q, nt, np);
+                    if v > f {
+                        (f, t, p) = (v, nt, np);
+                        moved = true;
+                        break;
+                    }
+                }
+                if !moved {
+                    dt *= 0.5;
+                    dp *= 0.5;
+                }
+            }
+            if f > best.0 {
+                best = (f, t, p);
+            }
+        }
+        let s = self.swing_quat(best.1, best.2);
+        let (tau, _) = self.best_twist(q, s);
+        let out = s * Quat::from_axis_angle(self.axis, tau);
+        if out.dot(q) < 0.0 {
+            -out
+        } else {
+            out
+        }
+    }
+}
+
+#[cfg(test)]
+mod swing_twist_tests {
+    use super::*;
+
+    fn lcg(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*s >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    fn random_quat(s: &mut u64) -> Quat {
+        Quat::from_xyzw(lcg(s) - 0.5, lcg(s) - 0.5, lcg(s) - 0.5, lcg(s) - 0.5).try_normalize().unwrap()
+    }
+
+    #[test]
+    fn correct_is_valid_nearest_and_keeps_valid_bits() {
+        let c = SwingTwist::new(Vec3::X, 1.0, -0.5, 0.8).unwrap();
+        let mut seed = 3u64;
+        let (mut n_invalid, mut n_better_than_clamp) = (0, 0);
+        for _ in 0..60 {
+            let q = random_quat(&mut seed);
+            let r = c.correct(q);
+            assert!(c.is_valid(r));
+            if c.is_valid(q) {
+                assert_eq!(r.to_array(), q.to_array());
+                continue;
+            }
+            n_invalid += 1;
+            // Never farther than the separate clamp, nor than a brute force.
+            let clamp = c.clamp_separately(q);
+            assert!(c.is_valid(clamp));
+            assert!(q.angle_to(r) <= q.angle_to(clamp) + 1e-12);
+            if q.angle_to(r) < q.angle_to(clamp) - 1e-6 {
+                n_better_than_clamp += 1;
+            }
+            let mut brute = f64::INFINITY;
+            let steps = 40;
+            for i in 0..=steps {
+                for j in 0..(2 * steps) {
+                    for k in 0..=steps {
+                        let s = c.swing_quat(1.0 * i as f64 / steps as f64, PI * j as f64 / steps as f64);
+                        let tau = -0.5 + 1.3 * k as f64 / steps as f64;
+                        brute = brute.min(q.angle_to(s * Quat::from_axis_angle(Vec3::X, tau)));
+                    }
+                }
+            }
+            assert!(q.angle_to(r) <= brute + 1e-9, "{} vs brute {}", q.angle_to(r), brute);
+            assert!(brute - q.angle_to(r) < 0.05);
+        }
+        assert!(n_invalid > 20);
+        assert!(n_better_than_clamp > 0, "the separate clamp is sometimes not the nearest");
+    }
+
+    #[test]
+    fn full_twist_range_reduces_to_the_cone() {
+        let c = SwingTwist::new(Vec3::X, 0.9, -PI, PI).unwrap();
+        let cone = crate::constraint::ConeConstraint::new(Vec3::X, 0.9).unwrap();
+        let mut seed = 9u64;
+        for _ in 0..50 {
+            let q = random_quat(&mut seed);
+            assert_eq!(c.is_valid(q), cone.is_valid(q));
+            assert!(c.correct(q).angle_to(cone.correct(q)) < 1e-7);
+        }
+    }
+
+    #[test]
+    fn bad_parameters() {
+        assert!(SwingTwist::new(Vec3::X, 1.0, 0.5, -0.5).is_err());
+        assert!(SwingTwist::new(Vec3::X, 4.0, -0.5, 0.5).is_err());
+        assert!(SwingTwist::new(Vec3::new(0.0, 0.0, 0.0), 1.0, -0.5, 0.5).is_err());
+    }
+}

@@ -6,6 +6,7 @@
 //! (`jointsom._validation`) converts user input into that form first.
 
 use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
 use jointsom_core::quat::{quats_from_flat, vec3s_from_flat, Quat, Vec3};
 use jointsom_core::som::{self, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng};
 use jointsom_core::{batch, Error};
@@ -248,6 +249,114 @@ impl Cone {
     }
 }
 
+fn vec3(v: [f64; 3]) -> Vec3 {
+    Vec3::new(v[0], v[1], v[2])
+}
+
+/// The array methods shared by every exact constraint class: `is_valid`,
+/// `correct` (and `signed_distance` where the region has one).
+macro_rules! constraint_methods {
+    ($ty:ident) => {
+        #[pymethods]
+        impl $ty {
+            fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+                let q = quats(&q, "q")?;
+                let c = &self.inner;
+                let r = py.detach(|| batch::map(q, |q| c.is_valid(*q)));
+                Ok(r.into_pyarray(py))
+            }
+
+            fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+                let q = quats(&q, "q")?;
+                let c = &self.inner;
+                let r = py.detach(|| batch::map(q, |q| c.correct(*q)));
+                Ok(quat_array(py, r))
+            }
+        }
+    };
+}
+
+macro_rules! signed_distance_method {
+    ($ty:ident) => {
+        #[pymethods]
+        impl $ty {
+            fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+                let q = quats(&q, "q")?;
+                let c = &self.inner;
+                let r = py.detach(|| batch::map(q, |q| c.signed_distance(*q)));
+                Ok(r.into_pyarray(py))
+            }
+        }
+    };
+}
+
+/// An elliptic swing cone (two half-angles); twist free.
+#[pyclass(module = "jointsom._core", frozen)]
+struct EllipticCone {
+    inner: SwingConstraint<EllipticCap>,
+}
+
+#[pymethods]
+impl EllipticCone {
+    #[new]
+    fn new(axis: [f64; 3], toward: [f64; 3], a: f64, b: f64) -> PyResult<Self> {
+        let region = EllipticCap::new(vec3(axis), vec3(toward), a, b).map_err(to_py)?;
+        Ok(EllipticCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
+    }
+}
+constraint_methods!(EllipticCone);
+signed_distance_method!(EllipticCone);
+
+/// A swing cone with an offset cone removed (non-convex); twist free.
+#[pyclass(module = "jointsom._core", frozen)]
+struct ConeMinusCone {
+    inner: SwingConstraint<CapMinusCap>,
+}
+
+#[pymethods]
+impl ConeMinusCone {
+    #[new]
+    fn new(axis: [f64; 3], radius: f64, hole_center: [f64; 3], hole_radius: f64) -> PyResult<Self> {
+        let outer = Cap::new(vec3(axis), radius).map_err(to_py)?;
+        let hole = Cap::new(vec3(hole_center), hole_radius).map_err(to_py)?;
+        let region = CapMinusCap::new(outer, hole).map_err(to_py)?;
+        Ok(ConeMinusCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
+    }
+}
+constraint_methods!(ConeMinusCone);
+signed_distance_method!(ConeMinusCone);
+
+/// Swing cone plus twist range (Lee's conic and axial constraints).
+#[pyclass(module = "jointsom._core", frozen, name = "SwingTwist")]
+struct PySwingTwist {
+    inner: SwingTwist,
+}
+
+#[pymethods]
+impl PySwingTwist {
+    #[new]
+    fn new(axis: [f64; 3], max_swing: f64, twist_min: f64, twist_max: f64) -> PyResult<Self> {
+        Ok(PySwingTwist { inner: SwingTwist::new(vec3(axis), max_swing, twist_min, twist_max).map_err(to_py)? })
+    }
+
+    /// (swing angle, twist angle) per row, radians.
+    fn angles<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let q = quats(&q, "q")?;
+        let c = &self.inner;
+        let (s, t): (Vec<f64>, Vec<f64>) = py.detach(|| batch::map(q, |q| c.angles(*q))).into_iter().unzip();
+        Ok((s.into_pyarray(py), t.into_pyarray(py)))
+    }
+
+    /// The engine-style correction: swing and twist clamped separately.
+    fn clamp_separately<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = quats(&q, "q")?;
+        let c = &self.inner;
+        let r = py.detach(|| batch::map(q, |q| c.clamp_separately(*q)));
+        Ok(quat_array(py, r))
+    }
+}
+constraint_methods!(PySwingTwist);
+
 /// A Kohonen map over quaternions (see `jointsom_core::som`).
 #[pyclass(module = "jointsom._core", frozen, name = "Som")]
 struct PySom {
@@ -436,6 +545,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quat_twist_angle, m)?)?;
     m.add_function(wrap_pyfunction!(training_plan, m)?)?;
     m.add_class::<Cone>()?;
+    m.add_class::<EllipticCone>()?;
+    m.add_class::<ConeMinusCone>()?;
+    m.add_class::<PySwingTwist>()?;
     m.add_class::<PySom>()?;
     Ok(())
 }

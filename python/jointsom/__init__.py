@@ -27,6 +27,7 @@ from .errors import (
     QuaternionTypeError,
 )
 from .io import load_model, read_quaternions, save_model, write_quaternions_csv
+from .learned import LearnedConstraint
 from .metrics import evaluate
 from .quat import (
     X_AXIS,
@@ -48,6 +49,7 @@ from .som import QuaternionSOM
 __all__ = [
     "__version__",
     "QuaternionSOM",
+    "LearnedConstraint",
     "ConeConstraint",
     "EllipticConeConstraint",
     "ConeMinusConeConstraint",

@@ -13,7 +13,9 @@
 pub mod batch;
 pub mod constraint;
 pub mod error;
+pub mod hull;
 pub mod kernels;
+pub mod learned;
 pub mod quat;
 pub mod region;
 pub mod som;

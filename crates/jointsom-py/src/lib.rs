@@ -6,6 +6,7 @@
 //! (`jointsom._validation`) converts user input into that form first.
 
 use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
 use jointsom_core::quat::{quats_from_flat, vec3s_from_flat, Quat, Vec3};
 use jointsom_core::som::{self, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng};
@@ -29,6 +30,9 @@ create_exception!(
     PyValueError,
     "A parameter outside its allowed range."
 );
+
+type Quats<'py> = Bound<'py, PyArray2<f64>>;
+type Floats<'py> = Bound<'py, PyArray1<f64>>;
 
 fn to_py(e: Error) -> PyErr {
     match e {
@@ -195,7 +199,7 @@ fn quat_swing_twist<'py>(
     py: Python<'py>,
     q: PyReadonlyArray2<'py, f64>,
     axis: [f64; 3],
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<(Quats<'py>, Quats<'py>)> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
     let (s, t) = py.detach(|| batch::swing_twist(q, axis));
     Ok((quat_array(py, s), quat_array(py, t)))
@@ -340,7 +344,7 @@ impl PySwingTwist {
     }
 
     /// (swing angle, twist angle) per row, radians.
-    fn angles<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn angles<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<(Floats<'py>, Floats<'py>)> {
         let q = quats(&q, "q")?;
         let c = &self.inner;
         let (s, t): (Vec<f64>, Vec<f64>) = py.detach(|| batch::map(q, |q| c.angles(*q))).into_iter().unzip();
@@ -506,6 +510,50 @@ impl PySom {
     }
 }
 
+/// The learned constraint (local tangent-space hulls, the map as index).
+#[pyclass(module = "jointsom._core", frozen)]
+struct Learned {
+    inner: LearnedConstraint,
+}
+
+#[pymethods]
+impl Learned {
+    #[new]
+    #[pyo3(signature = (som, samples, owners, k, margin, reach, max_iter))]
+    fn new(
+        som: &PySom,
+        samples: PyReadonlyArray2<'_, f64>,
+        owners: numpy::PyReadonlyArray1<'_, u32>,
+        k: usize,
+        margin: f64,
+        reach: usize,
+        max_iter: usize,
+    ) -> PyResult<Self> {
+        let samples = quats(&samples, "samples")?.to_vec();
+        let owners = owners
+            .as_slice()
+            .map_err(|_| InvalidParameterError::new_err("owners: expected a C-contiguous uint32 array"))?;
+        let params = LearnedParams { k, margin, reach, max_iter };
+        let inner = LearnedConstraint::new(som.inner.clone(), samples, owners, params).map_err(to_py)?;
+        Ok(Learned { inner })
+    }
+
+    /// Median nearest-neighbour angle of the training samples (radians).
+    #[getter]
+    fn h(&self) -> f64 {
+        self.inner.h()
+    }
+
+    fn hull_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = quats(&q, "q")?;
+        let c = &self.inner;
+        let r = py.detach(|| batch::map(q, |q| c.hull_distance(*q)));
+        Ok(r.into_pyarray(py))
+    }
+}
+constraint_methods!(Learned);
+signed_distance_method!(Learned);
+
 /// The random stream of a training run, for replaying it independently:
 /// (initial weights (n_nodes, 4), orders (n_epochs, n_patterns) uint32).
 #[pyfunction]
@@ -548,6 +596,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<EllipticCone>()?;
     m.add_class::<ConeMinusCone>()?;
     m.add_class::<PySwingTwist>()?;
+    m.add_class::<Learned>()?;
     m.add_class::<PySom>()?;
     Ok(())
 }

@@ -1,0 +1,212 @@
+//! The nearest point of a convex hull to the origin (Wolfe's min-norm-point
+//! algorithm), in 3-D: the geometric core of the learned constraint's local
+//! hull test.
+//!
+//! Wolfe (1976) keeps a corral `S` of affinely independent points with
+//! convex weights; each major step adds the point most opposed to the
+//! current iterate, and minor steps move to the min-norm point of the
+//! affine hull of `S`, dropping points whose weight would go negative. It
+//! ends in finitely many steps with the exact answer up to rounding.
+
+use crate::quat::Vec3;
+
+/// Relative tolerance of the optimality test.
+const EPS: f64 = 1e-12;
+
+/// The point of `conv(points)` nearest the origin, and its weights as
+/// `(index, weight)` pairs (weights sum to 1). `None` for no points.
+pub fn min_norm_point(points: &[Vec3]) -> Option<(Vec3, Vec<(usize, f64)>)> {
+    if points.is_empty() {
+        return None;
+    }
+    let scale = points.iter().map(|p| p.norm_squared()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let first = (0..points.len())
+        .min_by(|&a, &b| points[a].norm_squared().total_cmp(&points[b].norm_squared()))
+        .expect("non-empty");
+    let mut corral: Vec<usize> = vec![first];
+    let mut lambda: Vec<f64> = vec![1.0];
+    let mut x = points[first];
+    for _major in 0..(10 * points.len() + 10) {
+        // The point most opposed to x; stop when none improves.
+        let (j, xj) = (0..points.len())
+            .map(|i| (i, x.dot(points[i])))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("non-empty");
+        if xj >= x.norm_squared() - EPS * scale || corral.contains(&j) {
+            break;
+        }
+        corral.push(j);
+        lambda.push(0.0);
+        for _minor in 0..8 {
+            let Some(alpha) = affine_min(points, &corral) else {
+                // Numerically dependent corral: drop the newest point.
+                corral.pop();
+                lambda.pop();
+                break;
+            };
+            if alpha.iter().all(|&a| a > EPS) {
+                lambda = alpha;
+                break;
+            }
+            // Move from lambda towards alpha until a weight hits zero.
+            let mut theta = 1.0f64;
+            for (l, a) in lambda.iter().zip(&alpha) {
+                if *a <= EPS && l - a > 0.0 {
+                    theta = theta.min(l / (l - a));
+                }
+            }
+            for (l, a) in lambda.iter_mut().zip(&alpha) {
+                *l = theta * a + (1.0 - theta) * *l;
+            }
+            let mut k = 0;
+            while k < corral.len() {
+                if lambda[k] <= EPS {
+                    corral.remove(k);
+                    lambda.remove(k);
+                } else {
+                    k += 1;
+                }
+            }
+            let total: f64 = lambda.iter().sum();
+            lambda.iter_mut().for_each(|l| *l /= total);
+        }
+        x = combine(points, &corral, &lambda);
+    }
+    Some((x, corral.into_iter().zip(lambda).collect()))
+}
+
+fn combine(points: &[Vec3], idx: &[usize], w: &[f64]) -> Vec3 {
+    idx.iter().zip(w).fold(Vec3::default(), |acc, (&i, &l)| acc + points[i].scale(l))
+}
+
+/// Weights (summing to 1) of the min-norm point of the affine hull of the
+/// corral; `None` when the corral is numerically dependent.
+fn affine_min(points: &[Vec3], corral: &[usize]) -> Option<Vec<f64>> {
+    let m = corral.len();
+    if m == 1 {
+        return Some(vec![1.0]);
+    }
+    // Minimise |sum a_i p_i|^2 with sum a_i = 1: with p_i = p_0 + d_i,
+    // solve the Gram system G b = -D^T p_0 for the m - 1 offsets.
+    let p0 = points[corral[0]];
+    let d: Vec<Vec3> = corral[1..].iter().map(|&i| points[i] - p0).collect();
+    let n = d.len();
+    let mut a = [[0.0f64; 4]; 3];
+    for r in 0..n {
+        for c in 0..n {
+            a[r][c] = d[r].dot(d[c]);
+        }
+        a[r][n] = -d[r].dot(p0);
+    }
+    let diag_scale = (0..n).map(|r| a[r][r]).fold(0.0, f64::max);
+    // Gaussian elimination with partial pivoting (n <= 3).
+    for col in 0..n {
+        let piv = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
+        if a[piv][col].abs() <= 1e-13 * diag_scale.max(f64::MIN_POSITIVE) {
+            return None;
+        }
+        a.swap(col, piv);
+        let pivot = a[col];
+        for (r, row) in a.iter_mut().enumerate().take(n) {
+            if r != col {
+                let f = row[col] / pivot[col];
+                for (x, p) in row.iter_mut().zip(pivot.iter()).skip(col).take(n + 1 - col) {
+                    *x -= f * p;
+                }
+            }
+        }
+    }
+    let b: Vec<f64> = (0..n).map(|r| a[r][n] / a[r][r]).collect();
+    let mut out = Vec::with_capacity(m);
+    out.push(1.0 - b.iter().sum::<f64>());
+    out.extend(b);
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+    }
+
+    /// Brute force: the nearest point over all vertices, edges and triangles.
+    fn brute(points: &[Vec3]) -> f64 {
+        let seg = |a: Vec3, b: Vec3| {
+            let d = b - a;
+            let t = if d.norm_squared() > 0.0 { (-a.dot(d) / d.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+            (a + d.scale(t)).norm()
+        };
+        let tri = |a: Vec3, b: Vec3, c: Vec3| {
+            let (e0, e1) = (b - a, c - a);
+            let n = e0.cross(e1);
+            let mut best = seg(a, b).min(seg(b, c)).min(seg(a, c));
+            if n.norm_squared() > 1e-30 {
+                let p = n.scale(a.dot(n) / n.norm_squared());
+                // Barycentric test of the projection of the origin.
+                let (v0, v1, v2) = (e0, e1, p - a);
+                let (d00, d01, d11, d20, d21) = (v0.dot(v0), v0.dot(v1), v1.dot(v1), v2.dot(v0), v2.dot(v1));
+                let den = d00 * d11 - d01 * d01;
+                let v = (d11 * d20 - d01 * d21) / den;
+                let w = (d00 * d21 - d01 * d20) / den;
+                if v >= 0.0 && w >= 0.0 && v + w <= 1.0 {
+                    best = best.min(p.norm());
+                }
+            }
+            best
+        };
+        let n = points.len();
+        let mut best = f64::INFINITY;
+        for i in 0..n {
+            best = best.min(points[i].norm());
+            for j in i + 1..n {
+                best = best.min(seg(points[i], points[j]));
+                for k in j + 1..n {
+                    best = best.min(tri(points[i], points[j], points[k]));
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn matches_brute_force_in_3d_and_on_flat_sets() {
+        let mut s = 11u64;
+        for case in 0..400 {
+            let n = 1 + case % 16;
+            let shift = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)).scale(1.5);
+            let flat = case % 3 == 0;
+            let pts: Vec<Vec3> = (0..n)
+                .map(|_| {
+                    let z = if flat { 0.0 } else { lcg(&mut s) };
+                    Vec3::new(lcg(&mut s), lcg(&mut s), z) + shift
+                })
+                .collect();
+            let (x, w) = min_norm_point(&pts).unwrap();
+            // x is in the hull: non-negative weights summing to 1 rebuild it.
+            let total: f64 = w.iter().map(|p| p.1).sum();
+            assert!((total - 1.0).abs() < 1e-9 && w.iter().all(|p| p.1 >= 0.0));
+            let recon = w.iter().fold(Vec3::default(), |a, &(i, l)| a + pts[i].scale(l));
+            assert!((recon - x).norm() < 1e-9);
+            // And it is the nearest: no point lies beyond the plane through x
+            // normal to x (Wolfe's optimality certificate).
+            for p in &pts {
+                assert!(x.dot(*p) >= x.norm_squared() - 1e-9, "case {case}");
+            }
+            if x.norm() > 1e-9 {
+                // Origin outside: the nearest point is on the boundary, which
+                // the brute force over faces, edges and vertices covers.
+                assert!((x.norm() - brute(&pts)).abs() < 1e-9, "case {case}: {} vs {}", x.norm(), brute(&pts));
+            }
+        }
+    }
+
+    #[test]
+    fn empty_and_single() {
+        assert!(min_norm_point(&[]).is_none());
+        let p = Vec3::new(1.0, 2.0, 3.0);
+        assert_eq!(min_norm_point(&[p]).unwrap().0, p);
+    }
+}

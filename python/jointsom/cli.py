@@ -199,6 +199,21 @@ def cmd_experiment(args):
     return 0
 
 
+# -- compare --------------------------------------------------------------------------
+
+
+def cmd_compare(args):
+    from .compare import compare, format_table
+
+    result = compare(args.region, args.reps, seed=args.seed)
+    if args.json:
+        json.dump(result, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print(format_table(result))
+    return 0
+
+
 # -- parser ---------------------------------------------------------------------------
 
 
@@ -255,6 +270,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0, help="base seed of the sweep (default 0)")
     common(e)
     e.set_defaults(func=cmd_experiment)
+
+    cp = sub.add_parser("compare", help="learned constraint against the baselines on a region with an exact ideal")
+    cp.add_argument("--region", choices=["cone", "ellipse", "kidney", "swingtwist"], default="cone")
+    cp.add_argument("--reps", type=int, default=10, help="seeds (default 10)")
+    cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--json", action="store_true")
+    common(cp)
+    cp.set_defaults(func=cmd_compare)
 
     k = sub.add_parser("correct", help="write each row's correction (paper mode) as CSV")
     k.add_argument("model")

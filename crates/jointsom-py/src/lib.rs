@@ -311,6 +311,23 @@ impl EllipticCone {
 constraint_methods!(EllipticCone);
 signed_distance_method!(EllipticCone);
 
+/// A circular swing cone whose centre need not be the rest axis.
+#[pyclass(module = "jointsom._core", frozen)]
+struct CapCone {
+    inner: SwingConstraint<Cap>,
+}
+
+#[pymethods]
+impl CapCone {
+    #[new]
+    fn new(axis: [f64; 3], center: [f64; 3], radius: f64) -> PyResult<Self> {
+        let region = Cap::new(vec3(center), radius).map_err(to_py)?;
+        Ok(CapCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
+    }
+}
+constraint_methods!(CapCone);
+signed_distance_method!(CapCone);
+
 /// A swing cone with an offset cone removed (non-convex); twist free.
 #[pyclass(module = "jointsom._core", frozen)]
 struct ConeMinusCone {
@@ -594,6 +611,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(training_plan, m)?)?;
     m.add_class::<Cone>()?;
     m.add_class::<EllipticCone>()?;
+    m.add_class::<CapCone>()?;
     m.add_class::<ConeMinusCone>()?;
     m.add_class::<PySwingTwist>()?;
     m.add_class::<Learned>()?;

@@ -12,9 +12,9 @@ Quaternions are scalar-last ``(x, y, z, w)``.
 - :class:`TangentBaseline`: Johnson's tangent-space method: log map about
   the mean, valid within the largest training deviation, corrected toward
   the mean onto that radius.
-- :class:`AnalyticBaseline`: a cone fitted to the limbs (centre = mean limb,
-  half-angle = largest deviation) plus the observed twist range, corrected
-  by clamping swing and twist separately, as engine joint limits do.
+- :class:`AnalyticBaseline`: a cone about the rest axis (half-angle = the
+  largest training swing) plus the observed twist range, corrected by
+  clamping swing and twist separately, as engine joint limits do.
 """
 
 from __future__ import annotations
@@ -172,28 +172,27 @@ class TangentBaseline:
 
 
 class AnalyticBaseline:
+    """Engine-style joint limit fitted to the data: a swing cone about the
+    rest axis (half-angle = the largest training swing) and the observed
+    twist range, corrected by clamping swing and twist separately (what
+    PhysX, Unity or Unreal joint limits do)."""
+
     def __init__(self, axis=X_AXIS):
         self.axis = axis
 
     def fit(self, q):
         q = as_quats(q)[0]
-        ax = np.asarray(as_axis(self.axis))
-        limbs = _core.quat_to_limbs(q, tuple(ax))
-        c = limbs.mean(0)
-        self.center_ = c / np.linalg.norm(c)
-        ang = np.arctan2(np.linalg.norm(np.cross(limbs, self.center_), axis=1), limbs @ self.center_)
+        ax = tuple(as_axis(self.axis))
+        limbs = _core.quat_to_limbs(q, ax)
+        ang = np.arctan2(np.linalg.norm(np.cross(limbs, ax), axis=1), limbs @ np.asarray(ax))
         self.half_angle_deg_ = float(np.degrees(ang.max()))
-        tw = np.degrees(_core.quat_twist_angle(q, tuple(ax)))
+        tw = np.degrees(_core.quat_twist_angle(q, ax))
         self.twist_range_deg_ = (float(tw.min()), float(tw.max()))
-        self._cone = _core.CapCone(tuple(ax), tuple(self.center_), np.radians(min(self.half_angle_deg_, 180.0)))
-        self._twist = SwingTwistConstraint(180.0, *self.twist_range_deg_, axis=tuple(ax))
+        self._limit = SwingTwistConstraint(min(self.half_angle_deg_, 180.0), *self.twist_range_deg_, axis=ax)
         return self
 
     def is_valid(self, q):
-        q = as_quats(q)[0]
-        return self._cone.is_valid(q) & self._twist.is_valid(q)
+        return self._limit.is_valid(q)
 
     def correct(self, q):
-        # Engine style: clamp the twist, then the swing, separately.
-        q = as_quats(q)[0]
-        return self._cone.correct(self._twist.clamp_separately(q))
+        return self._limit.clamp_separately(q)

@@ -35,10 +35,7 @@ def test_baselines_keep_valid_inputs_and_return_unit_quaternions(cls):
 def test_tangent_and_analytic_fit_the_cone_they_are_given():
     train = js.sample_cone(3000, 60, rng=2)
     a = bl.AnalyticBaseline().fit(train)
-    # The centre is the mean limb, a little off +x, so the half-angle is a
-    # little over the true 60 degrees.
-    assert np.degrees(np.arccos(a.center_[0])) < 2
-    assert 58 < a.half_angle_deg_ < 62 and a.twist_range_deg_ == (0.0, 0.0)
+    assert 59 < a.half_angle_deg_ <= 60 and a.twist_range_deg_ == (0.0, 0.0)
     t = bl.TangentBaseline().fit(train)
     assert np.degrees(t.radius_) == pytest.approx(60, abs=2)
 

@@ -5,25 +5,11 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use jointsom_core::constraint::ConeConstraint;
 use jointsom_core::quat::{Quat, Vec3};
 use jointsom_core::som::{train, SignMode, SomParams};
+use jointsom_core::synthetic::spiral_cap;
 use std::hint::black_box;
 
-/// Deterministic cone samples (a golden-angle spiral on the cap), so the
-/// bench needs no RNG of its own.
-fn cone_quats(n: usize, max_deg: f64) -> Vec<Quat> {
-    let cos_max = max_deg.to_radians().cos();
-    (0..n)
-        .map(|i| {
-            let u = (i as f64 + 0.5) / n as f64;
-            let cx = 1.0 - u * (1.0 - cos_max);
-            let s = (1.0 - cx * cx).sqrt();
-            let phi = i as f64 * 2.399_963_229_728_653;
-            Quat::shortest_arc(Vec3::X, Vec3::new(cx, s * phi.cos(), s * phi.sin()))
-        })
-        .collect()
-}
-
 fn bench(c: &mut Criterion) {
-    let data = cone_quats(5000, 90.0);
+    let data = spiral_cap(5000, 90f64.to_radians());
     let params = SomParams::default();
     let (som, _) = train(&params, &data, 0, &mut |_| true).unwrap();
 

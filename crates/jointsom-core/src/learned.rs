@@ -268,16 +268,7 @@ mod tests {
     use crate::som::{train, Lattice, SomParams};
 
     fn cone_data(n: usize, max: f64) -> Vec<Quat> {
-        let cos_max = max.cos();
-        (0..n)
-            .map(|i| {
-                let u = (i as f64 + 0.5) / n as f64;
-                let cx = 1.0 - u * (1.0 - cos_max);
-                let s = (1.0 - cx * cx).sqrt();
-                let phi = i as f64 * 2.399_963_229_728_653;
-                Quat::shortest_arc(Vec3::X, Vec3::new(cx, s * phi.cos(), s * phi.sin()))
-            })
-            .collect()
+        crate::synthetic::spiral_cap(n, max)
     }
 
     #[test]

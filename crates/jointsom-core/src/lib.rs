@@ -19,5 +19,6 @@ pub mod learned;
 pub mod quat;
 pub mod region;
 pub mod som;
+pub mod synthetic;
 
 pub use error::{Error, Result};

@@ -205,7 +205,19 @@ def cmd_experiment(args):
 def cmd_compare(args):
     from .compare import compare, format_table
 
-    result = compare(args.region, args.reps, seed=args.seed)
+    plot = None
+    if args.out:
+        from pathlib import Path
+
+        from .io import atomic_write
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        plot = out / f"compare-{args.region}.png"
+    result = compare(args.region, args.reps, seed=args.seed, plot=plot)
+    if args.out:
+        with atomic_write(out / f"compare-{args.region}.json", "w", encoding="utf-8") as f:
+            json.dump(result, f, indent=1)
     if args.json:
         json.dump(result, sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -276,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--reps", type=int, default=10, help="seeds (default 10)")
     cp.add_argument("--seed", type=int, default=0)
     cp.add_argument("--json", action="store_true")
+    cp.add_argument("--out", default=None, help="folder for compare-REGION.json and its region plot (the "
+                    "Figure 2 report in the same folder includes them)")
     common(cp)
     cp.set_defaults(func=cmd_compare)
 

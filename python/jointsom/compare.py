@@ -68,8 +68,10 @@ def _methods(lattice, seed):
     }
 
 
-def run_region(name, seed, *, n_train=5000, n_test=20_000, methods=METHODS):
-    """One seed of one region: {method: metrics}."""
+def run_region(name, seed, *, n_train=5000, n_test=20_000, methods=METHODS, plot=None):
+    """One seed of one region: {method: metrics}. ``plot``: a PNG path for
+    the region plot of the learned constraint (training limbs, prototypes,
+    true and learned boundaries, corrections)."""
     ideal, _, twist, lattice = _region(name)
     rng = np.random.default_rng(np.random.SeedSequence([seed, REGIONS.index(name)]))
     train = sample_region(name, n_train, rng)
@@ -96,14 +98,22 @@ def run_region(name, seed, *, n_train=5000, n_test=20_000, methods=METHODS):
             "invalid_accepted": float(np.asarray(model.is_valid(test[~valid])).mean()),
             "us_per_query": dt / len(test) * 1e6,
         }
+    if plot is not None and "learned" in methods:
+        from .plots import region_plot
+
+        learned = _methods(lattice, seed)["learned"].fit(train)
+        region_plot(plot, train=train, learned=learned, ideal=ideal, test=test,
+                    title=f"{name}: learned constraint (seed {seed})")
     return out
 
 
-def compare(region="cone", reps=10, *, seed=0, n_train=5000, n_test=20_000, methods=METHODS) -> dict:
-    """Mean over ``reps`` seeds: ``{"region", "reps", "methods": {name: metrics}}``."""
+def compare(region="cone", reps=10, *, seed=0, n_train=5000, n_test=20_000, methods=METHODS, plot=None) -> dict:
+    """Mean over ``reps`` seeds: ``{"region", "reps", "methods": {name: metrics}}``.
+    ``plot``: PNG path of the region plot of the first seed."""
     check_choice(region, "region", set(REGIONS))
     reps = check_int(reps, "reps", 1)
-    runs = [run_region(region, seed + r, n_train=n_train, n_test=n_test, methods=methods) for r in range(reps)]
+    runs = [run_region(region, seed + r, n_train=n_train, n_test=n_test, methods=methods,
+                       plot=plot if r == 0 else None) for r in range(reps)]
     agg = {m: {k: float(np.mean([run[m][k] for run in runs])) for k in runs[0][m]} for m in runs[0]}
     return {"region": region, "reps": reps, "n_train": n_train, "n_test": n_test, "methods": agg}
 

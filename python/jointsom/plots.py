@@ -72,3 +72,61 @@ def figure2_panel(rows, panel, png_path, svg_path):
         with atomic_write(path, "wb") as f:
             fig.savefig(f, format=fmt, dpi=110)
     plt.close(fig)
+
+
+def _azimuthal(v):
+    """Azimuthal equidistant projection about +x: (angle from +x) * unit
+    direction in the y-z plane. The whole sphere maps into a disc of
+    radius 180 degrees."""
+    theta = np.degrees(np.arctan2(np.linalg.norm(v[:, 1:], axis=1), v[:, 0]))
+    phi = np.arctan2(v[:, 2], v[:, 1])
+    return theta * np.cos(phi), theta * np.sin(phi)
+
+
+def region_plot(path, *, train, learned, ideal, test, title, n_arrows=60, grid=181):
+    """Limb directions on the sphere (azimuthal equidistant about the rest
+    axis +x): training limbs, the map's prototypes with lattice lines, the
+    true and the learned boundaries, and arrows from invalid test inputs to
+    the learned corrections. Written as PNG (and SVG next to it)."""
+    from .io import atomic_write
+    from .quat import from_limb, limb
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 7), constrained_layout=True)
+    tx, ty = _azimuthal(limb(train))
+    ax.scatter(tx, ty, s=1, c="0.6", label="training limbs")
+    som = learned.som_
+    rows, cols, layers = som.shape_
+    p = som.prototypes_
+    p = p / np.linalg.norm(p, axis=1, keepdims=True)
+    px, py = _azimuthal(limb(p))
+    idx = np.arange(rows * cols * layers).reshape(layers, rows, cols)[0]
+    for line in list(idx) + list(idx.T):
+        ax.plot(px[line], py[line], lw=0.4, c="tab:blue", alpha=0.6)
+    ax.scatter(px[idx.ravel()], py[idx.ravel()], s=3, c="tab:blue", label="prototypes (layer 0)")
+    # Boundaries as contours of validity on a polar grid of limb directions.
+    th, ph = np.meshgrid(np.linspace(0, 179.5, grid), np.linspace(-np.pi, np.pi, 2 * grid))
+    v = np.column_stack([np.cos(np.radians(th.ravel())), np.sin(np.radians(th.ravel())) * np.cos(ph.ravel()),
+                         np.sin(np.radians(th.ravel())) * np.sin(ph.ravel())])
+    q = from_limb(v)
+    gx, gy = th * np.cos(ph), th * np.sin(ph)
+    for model, colour, label in ((ideal, "k", "true boundary"), (learned, "tab:red", "learned boundary")):
+        ok = np.asarray(model.is_valid(q), dtype=float).reshape(th.shape)
+        ax.contour(gx, gy, ok, levels=[0.5], colors=colour, linewidths=1.2)
+        ax.plot([], [], c=colour, label=label)
+    bad = ~np.asarray(ideal.is_valid(test))
+    sel = np.flatnonzero(bad)[:n_arrows]
+    if len(sel):
+        ax0, ay0 = _azimuthal(limb(test[sel]))
+        ax1, ay1 = _azimuthal(limb(learned.correct(test[sel])))
+        ax.quiver(ax0, ay0, ax1 - ax0, ay1 - ay0, angles="xy", scale_units="xy", scale=1, width=0.002,
+                  color="tab:green", label="invalid input -> correction")
+    ax.set_aspect("equal")
+    ax.set_xlabel("swing towards +y (degrees from the rest axis +x)")
+    ax.set_ylabel("swing towards +z (degrees)")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8)
+    for out, fmt in ((path, "png"), (str(path)[:-4] + ".svg", "svg")):
+        with atomic_write(out, "wb") as f:
+            fig.savefig(f, format=fmt, dpi=110)
+    plt.close(fig)

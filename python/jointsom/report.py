@@ -42,10 +42,10 @@ def _fmt_rho(sp):
 def _attenuation(rows, x, metric="e3_mean"):
     """(first improvement, last improvement, ratio) of the mean error
     between consecutive grid points; improvement = error drop."""
-    agg = aggregate(rows, x, None, metric)[None]
-    xs, mean = agg[0], agg[1]
-    if len(xs) < 3:
+    agg = aggregate(rows, x, None, metric).get(None)
+    if agg is None or len(agg[0]) < 3:
         return None
+    xs, mean = agg[0], agg[1]
     first, last = mean[0] - mean[1], mean[-2] - mean[-1]
     ratio = first / last if last != 0 else float("inf")
     return float(first), float(last), float(ratio)
@@ -180,6 +180,20 @@ def _versions():
     return f"jointsom {__version__}, Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, matplotlib {matplotlib.__version__}"
 
 
+def _compare_results(out: Path) -> list[dict]:
+    import json
+
+    found = []
+    for p in sorted(out.glob("compare-*.json")):
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if isinstance(doc, dict) and "methods" in doc and "region" in doc:
+            found.append(doc)
+    return found
+
+
 def build_report(out, rows=None, *, meta=None) -> dict:
     """Figures, ``report.md`` and ``report.html`` in folder ``out`` from
     ``out/results.csv`` (or the given typed ``rows``). Returns the claims."""
@@ -223,6 +237,18 @@ def build_report(out, rows=None, *, meta=None) -> dict:
     md += ["## Panels", ""]
     for p in panels:
         md += [f"### {PANELS[p][4]}", "", f"![{p}]({p}.png)", "", f"[SVG]({p}.svg)", ""]
+    compares = _compare_results(out)
+    cmp_keys = ("e3_mean", "e3_rms", "angle_deg_mean", "valid_changed", "invalid_accepted", "us_per_query")
+    if compares:
+        md += ["## Beyond the paper: learned constraint against the baselines", "",
+               "From `jointsom compare --region R --reps N --out DIR` (files compare-R.json and compare-R.png).", ""]
+        for c in compares:
+            md += [f"### {c['region']} ({c['reps']} seeds, {c['n_train']} training, {c['n_test']} test orientations)", "",
+                   "| method | " + " | ".join(cmp_keys) + " |", "| --- |" + " ---: |" * len(cmp_keys)]
+            md += [f"| {m} | " + " | ".join(f"{v[k]:.4g}" for k in cmp_keys) + " |" for m, v in c["methods"].items()]
+            if (out / f"compare-{c['region']}.png").exists():
+                md += ["", f"![compare-{c['region']}](compare-{c['region']}.png)"]
+            md += [""]
     text_md = "\n".join(md) + "\n"
 
     def img(p):
@@ -245,6 +271,16 @@ def build_report(out, rows=None, *, meta=None) -> dict:
     h += ["</table><h2>Panels</h2>"]
     for p in panels:
         h += [f"<h3>{html.escape(PANELS[p][4])}</h3>", img(p)]
+    if compares:
+        h += ["<h2>Beyond the paper: learned constraint against the baselines</h2>"]
+        for c in compares:
+            h += [f"<h3>{html.escape(c['region'])} ({c['reps']} seeds)</h3><table><tr><th>method</th>"
+                  + "".join(f"<th>{k}</th>" for k in cmp_keys) + "</tr>"]
+            h += ["<tr><td>" + html.escape(m) + "</td>" + "".join(f"<td>{v[k]:.4g}</td>" for k in cmp_keys) + "</tr>"
+                  for m, v in c["methods"].items()]
+            h += ["</table>"]
+            if (out / f"compare-{c['region']}.png").exists():
+                h += [img(f"compare-{c['region']}")]
     h += ["</body></html>"]
     with atomic_write(out / "report.md", "w", encoding="utf-8") as f:
         f.write(text_md)

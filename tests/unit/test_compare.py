@@ -56,3 +56,17 @@ def test_cli_compare_json():
     doc = json.loads(r.stdout)
     assert doc["region"] == "cone" and set(doc["methods"]) == set(METHODS)
     assert doc["methods"]["learned"]["e3_mean"] < 0.015
+
+
+def test_cli_compare_out_writes_json_and_plot_and_the_report_includes_them(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "jointsom", "compare", "--region", "kidney", "--reps", "1",
+                        "--out", str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for name in ("compare-kidney.json", "compare-kidney.png", "compare-kidney.svg"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    from jointsom.report import build_report
+
+    build_report(tmp_path, rows=[])
+    md = (tmp_path / "report.md").read_text()
+    assert "Beyond the paper" in md and "compare-kidney.png" in md and "| learned |" in md
+    assert (tmp_path / "report.html").read_text().count("data:image/png") == 1

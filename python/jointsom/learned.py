@@ -104,9 +104,11 @@ class LearnedConstraint:
         return output_quats(inner.correct(arr), single, scalar_first)
 
     def signed_distance(self, q, *, degrees: bool = False, scalar_first: bool = False):
-        """Rotation angle to the learned boundary, negative inside (inside
-        the local hulls it is ``-margin * h_``: a soft-penalty floor, not a
-        depth)."""
+        """Signed rotation angle to the learned boundary, negative inside:
+        outside, the distance to the margin-inflated local hull; inside,
+        minus the margin and the angle to the nearest boundary sample (so it
+        falls with depth and serves as a soft penalty). Accurate to about
+        ``h_``."""
         inner = self._fitted()
         arr, single = as_quats(q, scalar_first=scalar_first)
         d = inner.signed_distance(arr)

@@ -38,6 +38,15 @@ def test_accuracy_against_the_true_cone(cone_case):
     assert lc.is_valid(test[~valid]).mean() < 0.02
 
 
+def test_signed_distance_grows_with_depth_and_distance(cone_case):
+    lc, _, _, _ = cone_case
+    swing = lambda deg: js.from_limb([np.cos(np.radians(deg)), np.sin(np.radians(deg)), 0.0])
+    d = [float(lc.signed_distance(swing(a))) for a in (0, 30, 60, 85, 100, 130)]
+    assert d == sorted(d) and d[2] < 0 < d[4]
+    assert d[0] == pytest.approx(-np.radians(90), abs=0.1)
+    assert d[5] == pytest.approx(np.radians(40), abs=0.05)
+
+
 def test_margin_orders_the_region(cone_case):
     _, train, test, _ = cone_case
     acc = [js.LearnedConstraint(20, 20, margin=m, random_state=0).fit(train).is_valid(test).mean() for m in (0.0, 0.5, 2.0)]

@@ -52,6 +52,10 @@ pub fn exp_at(p: Quat, t: Vec3) -> Quat {
     (p * Quat::from_axis_angle(t.scale(1.0 / a), a)).try_normalize().unwrap_or(p)
 }
 
+/// Hull distances below `INSIDE * h` count as inside (flat hulls of 2-D
+/// data leave rounding-level residues).
+const INSIDE: f64 = 1e-3;
+
 /// Settings of a [`LearnedConstraint`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LearnedParams {
@@ -98,6 +102,10 @@ pub struct LearnedConstraint {
     params: LearnedParams,
     /// Median nearest-neighbour angle of the samples (radians).
     h: f64,
+    /// Samples on the learned boundary: outside the hull of their own
+    /// neighbours (by more than `INSIDE * h`). The inner distance is
+    /// measured to these.
+    boundary: Vec<Quat>,
 }
 
 impl LearnedConstraint {
@@ -122,7 +130,7 @@ impl LearnedConstraint {
             }
             owned[o].push(i as u32);
         }
-        let mut c = LearnedConstraint { som, samples, owned, params, h: 0.0 };
+        let mut c = LearnedConstraint { som, samples, owned, params, h: 0.0, boundary: Vec::new() };
         // h: median angle from each sample to its nearest other sample.
         let mut nn: Vec<f64> = (0..c.samples.len())
             .map(|i| {
@@ -137,6 +145,14 @@ impl LearnedConstraint {
             .collect();
         nn.sort_by(f64::total_cmp);
         c.h = if nn.is_empty() { 0.0 } else { nn[nn.len() / 2] };
+        c.boundary = (0..c.samples.len())
+            .filter(|&i| {
+                let x = c.samples[i];
+                let t = c.local_tangents_excluding(x, Some(i as u32));
+                min_norm_point(&t).is_none_or(|(p, _)| p.norm() > INSIDE * c.h)
+            })
+            .map(|i| c.samples[i])
+            .collect();
         Ok(c)
     }
 
@@ -176,9 +192,14 @@ impl LearnedConstraint {
 
     /// Tangent vectors at `q` of its `k` nearest candidate samples.
     fn local_tangents(&self, q: Quat) -> Vec<Vec3> {
+        self.local_tangents_excluding(q, None)
+    }
+
+    fn local_tangents_excluding(&self, q: Quat, skip: Option<u32>) -> Vec<Vec3> {
         let mut cand: Vec<(f64, u32)> = self
             .candidates(q)
             .into_iter()
+            .filter(|&j| Some(j) != skip)
             .map(|j| (-q.dot(self.samples[j as usize]).abs(), j))
             .collect();
         let k = self.params.k.min(cand.len());
@@ -210,13 +231,23 @@ impl LearnedConstraint {
         self.hull_distance(q) <= self.margin_h() + crate::constraint::BOUNDARY_TOL
     }
 
-    /// Approximate signed rotation-angle distance to the learned boundary:
-    /// outside, the distance to the inflated local hull; inside, zero or
-    /// below (the learned region has no cheap exact inner distance; this
-    /// reports `-margin_h` inside the hulls and the shortfall in the margin
-    /// band).
+    /// The samples marked as lying on the learned boundary.
+    pub fn boundary_samples(&self) -> &[Quat] {
+        &self.boundary
+    }
+
+    /// Signed rotation-angle distance to the learned boundary (radians):
+    /// outside the local hulls, the distance to the margin-inflated hull
+    /// (negative within the margin band); inside them, minus the margin and
+    /// the angle to the nearest boundary sample, so it keeps falling with
+    /// depth and is usable as a soft penalty. Approximate to about `h`.
     pub fn signed_distance(&self, q: Quat) -> f64 {
-        self.hull_distance(q) - self.margin_h()
+        let d = self.hull_distance(q);
+        if d > INSIDE * self.h {
+            return d - self.margin_h();
+        }
+        let depth = self.boundary.iter().map(|b| q.angle_to(*b)).fold(f64::INFINITY, f64::min);
+        -self.margin_h() - if depth.is_finite() { depth } else { 0.0 }
     }
 
     /// The nearest point of the learned region: valid `q` unchanged (bit for
@@ -309,6 +340,15 @@ mod tests {
         }
         assert!(wrong <= 8, "{wrong} of {n} classified differently from the true cone");
         assert!(err / (n as f64) < 0.02, "mean 3D error {}", err / n as f64);
+        // Boundary samples sit near the true boundary; depth grows inward.
+        assert!(!c.boundary_samples().is_empty() && c.boundary_samples().len() < 600);
+        for b in c.boundary_samples() {
+            assert!(Vec3::X.angle_to(b.rotate(Vec3::X)) > 1.2 - 0.15);
+        }
+        let centre = Quat::IDENTITY;
+        let mid = Quat::from_axis_angle(Vec3::Z, 0.6);
+        assert!(c.signed_distance(centre) < c.signed_distance(mid));
+        assert!((c.signed_distance(centre) + 1.2).abs() < 0.1, "centre {} boundary {}", c.signed_distance(centre), c.boundary_samples().len());
     }
 
     #[test]

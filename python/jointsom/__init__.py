@@ -29,6 +29,7 @@ from .errors import (
 from .io import load_model, read_quaternions, save_model, write_quaternions_csv
 from .learned import LearnedConstraint
 from .metrics import evaluate
+from .motion import BvhMotion, MotionFileError, read_bvh, read_deepmimic
 from .quat import (
     X_AXIS,
     align_hemisphere,
@@ -72,6 +73,10 @@ __all__ = [
     "twist_angle",
     "align_hemisphere",
     "X_AXIS",
+    "read_bvh",
+    "read_deepmimic",
+    "BvhMotion",
+    "MotionFileError",
     "load_model",
     "save_model",
     "read_quaternions",

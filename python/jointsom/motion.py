@@ -1,0 +1,261 @@
+"""Recorded motion: BVH files (any rig) and DeepMimic motion clips, read
+into per-joint local rotations as unit quaternions, **scalar-last**
+``(x, y, z, w)``.
+
+BVH: each joint's rotation channels, in the order the file lists them, are
+composed as intrinsic rotations (``Zrotation Yrotation Xrotation`` is
+``Rz(z) Ry(y) Rx(x)``, i.e. ``scipy``'s ``from_euler("ZYX", [z, y, x],
+degrees=True)``), relative to the parent joint. The limb's rest axis of a
+joint is its child bone's direction in the joint's frame, from the offsets.
+
+The parser is strict: a malformed file raises :class:`MotionFileError`
+with the line number.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+from .errors import DataFileError
+
+__all__ = ["MotionFileError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic", "DEEPMIMIC_JOINTS"]
+
+
+class MotionFileError(DataFileError):
+    """A motion file that does not follow its format (with the line number)."""
+
+
+_AXES = {"Xrotation": 0, "Yrotation": 1, "Zrotation": 2}
+_POSITIONS = {"Xposition", "Yposition", "Zposition"}
+
+
+@dataclass
+class BvhJoint:
+    name: str
+    parent: int | None
+    offset: np.ndarray
+    channels: list[str]
+    children: list[int] = field(default_factory=list)
+    end_site: np.ndarray | None = None
+    first_channel: int = 0
+
+
+@dataclass
+class BvhMotion:
+    """A parsed BVH file: joints in file order and the frames."""
+
+    path: Path
+    joints: list[BvhJoint]
+    frame_time: float
+    frames: np.ndarray  # (n_frames, n_channels), degrees for rotations
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    def joint(self, name: str) -> BvhJoint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise MotionFileError(
+            f"{self.path}: no joint named {name!r}; the file has: {', '.join(self.joint_names)}."
+        )
+
+    def euler_degrees(self, name: str) -> tuple[str, np.ndarray]:
+        """(axis order such as "ZYX", angles (n_frames, k) in degrees) of a joint."""
+        j = self.joint(name)
+        rot = [(i, c) for i, c in enumerate(j.channels) if c in _AXES]
+        order = "".join(c[0] for _, c in rot)
+        cols = [j.first_channel + i for i, _ in rot]
+        return order, self.frames[:, cols]
+
+    def local_quaternions(self, name: str) -> np.ndarray:
+        """Rotation of the joint relative to its parent, per frame:
+        ``(n_frames, 4)`` scalar-last unit quaternions."""
+        order, ang = self.euler_degrees(name)
+        n = len(self.frames)
+        q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        for k, axis in enumerate(order):
+            half = np.radians(ang[:, k]) / 2
+            step = np.zeros((n, 4))
+            step[:, "XYZ".index(axis)] = np.sin(half)
+            step[:, 3] = np.cos(half)
+            q = _core.quat_multiply(np.ascontiguousarray(q), step)
+        return q
+
+    def rest_axis(self, name: str) -> np.ndarray:
+        """The child bone's direction in the joint's frame (first child
+        joint, or the End Site), normalised."""
+        j = self.joint(name)
+        off = self.joints[j.children[0]].offset if j.children else j.end_site
+        if off is None or not np.linalg.norm(off) > 0:
+            raise MotionFileError(f"{self.path}: joint {name!r} has no child bone with a non-zero offset.")
+        return off / np.linalg.norm(off)
+
+
+class _Lines:
+    def __init__(self, path):
+        self.path = path
+        self.lines = Path(path).read_text(encoding="utf-8", errors="strict").splitlines()
+        self.i = 0
+
+    def error(self, msg, line=None):
+        return MotionFileError(f"{self.path}, line {line or self.i}: {msg}")
+
+    def next_tokens(self, what):
+        while self.i < len(self.lines):
+            self.i += 1
+            toks = self.lines[self.i - 1].split()
+            if toks:
+                return toks
+        raise self.error(f"the file ends early (truncated): expected {what}", len(self.lines))
+
+
+def _floats(lines, toks, n, what):
+    if len(toks) != n:
+        raise lines.error(f"expected {n} numbers for {what}, got {len(toks)}")
+    try:
+        return np.array([float(t) for t in toks])
+    except ValueError:
+        bad = next(t for t in toks if not _is_number(t))
+        raise lines.error(f"{bad!r} is not a number ({what})") from None
+
+
+def _is_number(t):
+    try:
+        float(t)
+        return True
+    except ValueError:
+        return False
+
+
+def read_bvh(path) -> BvhMotion:
+    """Parse a BVH file strictly.
+
+    Raises
+    ------
+    MotionFileError
+        Truncated files, bad keywords, wrong channel counts, non-numeric
+        values, with the line number.
+    """
+    path = Path(path)
+    lines = _Lines(path)
+    if lines.next_tokens("HIERARCHY") != ["HIERARCHY"]:
+        raise lines.error("expected HIERARCHY")
+    joints: list[BvhJoint] = []
+    n_channels = 0
+
+    def parse_joint(toks, parent):
+        nonlocal n_channels
+        if len(toks) < 2:
+            raise lines.error(f"expected a joint name after {toks[0]}")
+        j = BvhJoint(name=" ".join(toks[1:]), parent=parent, offset=np.zeros(3), channels=[])
+        idx = len(joints)
+        joints.append(j)
+        if lines.next_tokens("{") != ["{"]:
+            raise lines.error("expected {")
+        while True:
+            t = lines.next_tokens("OFFSET, CHANNELS, JOINT, End Site or }")
+            if t[0] == "OFFSET":
+                j.offset = _floats(lines, t[1:], 3, "OFFSET")
+            elif t[0] == "CHANNELS":
+                try:
+                    k = int(t[1])
+                except (IndexError, ValueError):
+                    raise lines.error("expected a channel count after CHANNELS") from None
+                names = t[2:]
+                if len(names) != k:
+                    raise lines.error(f"CHANNELS says {k} channels but names {len(names)}")
+                for c in names:
+                    if c not in _AXES and c not in _POSITIONS:
+                        raise lines.error(f"unknown channel {c!r}; expected X/Y/Z position or rotation")
+                j.channels = names
+                j.first_channel = n_channels
+                n_channels += k
+            elif t[0] == "JOINT":
+                j.children.append(len(joints))
+                parse_joint(t, idx)
+            elif t[:2] == ["End", "Site"]:
+                if lines.next_tokens("{") != ["{"]:
+                    raise lines.error("expected {")
+                o = lines.next_tokens("OFFSET")
+                if o[0] != "OFFSET":
+                    raise lines.error("expected OFFSET in End Site")
+                j.end_site = _floats(lines, o[1:], 3, "OFFSET")
+                if lines.next_tokens("}") != ["}"]:
+                    raise lines.error("expected } closing End Site")
+            elif t == ["}"]:
+                return
+            else:
+                raise lines.error(f"unexpected {' '.join(t)!r} in joint {j.name!r}")
+
+    t = lines.next_tokens("ROOT")
+    if t[0] != "ROOT":
+        raise lines.error("expected ROOT")
+    parse_joint(t, None)
+    t = lines.next_tokens("MOTION")
+    if t != ["MOTION"]:
+        raise lines.error("expected MOTION after the hierarchy")
+    t = lines.next_tokens("Frames:")
+    if len(t) != 2 or t[0] != "Frames:" or not t[1].isdigit():
+        raise lines.error("expected 'Frames: N'")
+    n_frames = int(t[1])
+    t = lines.next_tokens("Frame Time:")
+    if t[:2] != ["Frame", "Time:"] or len(t) != 3 or not _is_number(t[2]):
+        raise lines.error("expected 'Frame Time: SECONDS'")
+    frame_time = float(t[2])
+    frames = np.empty((n_frames, n_channels))
+    for f in range(n_frames):
+        toks = lines.next_tokens(f"frame {f + 1} of {n_frames}")
+        frames[f] = _floats(lines, toks, n_channels, f"frame {f + 1} ({n_channels} channels)")
+    if not np.isfinite(frames).all():
+        r = int(np.flatnonzero(~np.isfinite(frames).all(axis=1))[0])
+        raise MotionFileError(f"{path}: frame {r + 1} holds a non-finite value.")
+    return BvhMotion(path=path, joints=joints, frame_time=frame_time, frames=frames)
+
+
+#: DeepMimic humanoid3d frame layout: joint -> first column of its (w, x, y, z) quaternion.
+DEEPMIMIC_JOINTS = {
+    "root": 4, "chest": 8, "neck": 12, "right_hip": 16, "right_ankle": 21, "right_shoulder": 25,
+    "left_hip": 30, "left_ankle": 35, "left_shoulder": 39,
+}
+_DEEPMIMIC_WIDTH = 44
+
+
+def read_deepmimic(path, joint: str) -> np.ndarray:
+    """One joint's rotations from a DeepMimic motion clip, as
+    ``(n_frames, 4)`` scalar-last quaternions (the file stores ``(w, x, y,
+    z)``; rows are returned as stored, not normalised).
+
+    Raises
+    ------
+    MotionFileError
+        Not JSON, no "Frames", a frame of the wrong width or with
+        non-numbers, an unknown joint.
+    """
+    path = Path(path)
+    if joint not in DEEPMIMIC_JOINTS:
+        raise MotionFileError(f"{path}: no joint {joint!r} in the DeepMimic humanoid; expected one of "
+                              f"{', '.join(DEEPMIMIC_JOINTS)}.")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise MotionFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg}).") from None
+    frames = doc.get("Frames") if isinstance(doc, dict) else None
+    if not isinstance(frames, list) or not frames:
+        raise MotionFileError(f"{path}: expected a JSON object with a non-empty \"Frames\" list.")
+    for i, fr in enumerate(frames):
+        if not isinstance(fr, list) or len(fr) != _DEEPMIMIC_WIDTH:
+            n = len(fr) if isinstance(fr, list) else type(fr).__name__
+            raise MotionFileError(f"{path}: frame {i + 1} has {n} values; expected {_DEEPMIMIC_WIDTH} (humanoid3d layout).")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in fr):
+            raise MotionFileError(f"{path}: frame {i + 1} holds a value that is not a number.")
+    arr = np.asarray(frames, dtype=float)
+    c = DEEPMIMIC_JOINTS[joint]
+    wxyz = arr[:, c:c + 4]
+    return np.ascontiguousarray(wxyz[:, [1, 2, 3, 0]])

@@ -125,45 +125,171 @@ def cmd_fit(args):
     return 0
 
 
-def cmd_check(args):
-    from .io import load_model
+def _track(args):
+    """One joint's rotations from the FILE arguments (any motion format)."""
+    from .motion import load_joint
 
-    model = load_model(args.model)
-    q = _read(args.data, args.scalar_first)
-    win = np.atleast_1d(model.winner(q))
-    dist = np.atleast_1d(model.distance(q))
-    summary = {
-        "rows": int(len(q)),
-        "distance_mean": float(dist.mean()),
-        "distance_max": float(dist.max()),
-        "distance_median": float(np.median(dist)),
-        "nodes_used": int(len(np.unique(win))),
-    }
-    if args.json:
-        json.dump({"summary": summary, "winner": win.tolist(), "distance": dist.tolist()}, sys.stdout)
-        sys.stdout.write("\n")
-        return 0
-    out = sys.stdout
-    print("row,winner,distance", file=out)
-    for i, (w, d) in enumerate(zip(win, dist)):
-        print(f"{i},{w},{d!r}", file=out)
+    return load_joint(args.data, args.joint, format=args.format, scalar_first=args.scalar_first)
+
+
+def _axis_arg(text):
+    try:
+        v = [float(t) for t in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers such as 1,0,0; got {text!r}")
+    return v
+
+
+def cmd_fit_motion(args):
+    from ._validation import as_quats
+    from .learned import LearnedConstraint
+
+    track = _track(args)
+    axis = args.axis if args.axis is not None else track.rest_axis
+    if axis is None:
+        raise ValueError(f"no rest axis is known for {args.joint or 'this track'} in {track.files[0]}; pass --axis X,Y,Z "
+                         "(the child bone's direction in the joint frame).")
+    q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
+    model = LearnedConstraint(args.rows, args.cols, args.layers, k=args.k,
+                              margin=args.margin if args.margin is not None else 0.5, axis=axis,
+                              random_state=args.seed, progress=_progress_flag(args))
+    model.fit(q)
+    how = f"margin {model.margin:g} h (given)"
+    if args.margin is None:
+        groups = track.file_index if len(track.files) > 1 else None
+        model.calibrate(args.recall, groups=groups, folds=args.folds)
+        c = model.calibration_
+        how = (f"margin {model.margin:.3g} h calibrated to accept {args.recall:.0%} of held-out frames "
+               f"({c['parts']} parts: {'one per file' if groups is not None else c['split']})")
+    model.save_with_source(args.output, {**track.metadata(), "command": "fit-motion"})
+    som = model.som_
     print(
-        f"# {summary['rows']} rows; distance to winner mean {summary['distance_mean']:.4g}, "
-        f"median {summary['distance_median']:.4g}, max {summary['distance_max']:.4g}; "
-        f"{summary['nodes_used']} of {model.prototypes_.shape[0]} nodes used",
+        f"fit {args.joint or 'track'}: {len(q)} frames from {len(track.files)} file(s), rest axis "
+        f"{np.round(model.axis_, 4).tolist()}; {args.rows} x {args.cols} x {args.layers} map, {som.n_epochs_} epochs"
+        f"{'' if som.converged_ else ' (not converged)'}; h = {np.degrees(model.h_):.3g} deg; {how} "
+        f"= {np.degrees(model.margin * model.h_):.3g} deg; wrote {args.output}",
         file=sys.stderr,
     )
     return 0
 
 
-def cmd_correct(args):
-    from .io import load_model, write_quaternions_csv
+def _load_for(args):
+    from .io import load_model
+    from .learned import LearnedConstraint
 
     model = load_model(args.model)
-    q = _read(args.data, args.scalar_first)
+    joint = (getattr(model, "source_", None) or {}).get("joint")
+    if args.joint is None and joint is not None:
+        args.joint = joint
+    return model, isinstance(model, LearnedConstraint)
+
+
+def cmd_check(args):
+    from ._validation import as_quats
+
+    model, learned = _load_for(args)
+    track = _track(args)
+    q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
+    if not learned:
+        win = np.atleast_1d(model.winner(q))
+        dist = np.atleast_1d(model.distance(q))
+        summary = {
+            "rows": int(len(q)),
+            "distance_mean": float(dist.mean()),
+            "distance_max": float(dist.max()),
+            "distance_median": float(np.median(dist)),
+            "nodes_used": int(len(np.unique(win))),
+        }
+        if args.json:
+            json.dump({"frames": int(len(q)), "summary": summary, "winner": win.tolist(), "distance": dist.tolist()},
+                      sys.stdout)
+            sys.stdout.write("\n")
+            return 0
+        out = sys.stdout
+        print("row,winner,distance", file=out)
+        for i, (w, d) in enumerate(zip(win, dist)):
+            print(f"{i},{w},{d!r}", file=out)
+        print(
+            f"# {summary['rows']} rows; distance to winner mean {summary['distance_mean']:.4g}, "
+            f"median {summary['distance_median']:.4g}, max {summary['distance_max']:.4g}; "
+            f"{summary['nodes_used']} of {model.prototypes_.shape[0]} nodes used",
+            file=sys.stderr,
+        )
+        return 0
+    valid = np.atleast_1d(model.is_valid(q))
+    dist = np.atleast_1d(model.signed_distance(q, degrees=True))
+    per_file = []
+    for i, f in enumerate(track.files):
+        sel = track.file_index == i
+        per_file.append({"file": f, "frames": int(sel.sum()), "valid_fraction": float(valid[sel].mean())})
+    summary = {
+        "frames": int(len(q)),
+        "valid_fraction": float(valid.mean()),
+        "invalid_frames": int((~valid).sum()),
+        "max_distance_deg": float(dist.max()),
+        "joint": args.joint,
+        "files": per_file,
+    }
+    if args.json:
+        json.dump({**summary, "valid": valid.tolist(), "signed_distance_deg": dist.tolist()}, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    out = sys.stdout
+    print("file,frame,valid,signed_distance_deg", file=out)
+    for fi, fr, v, d in zip(track.file_index, track.frame, valid, dist):
+        print(f"{track.files[fi]},{fr},{'true' if v else 'false'},{float(d)!r}", file=out)
+    print(f"# {summary['frames']} frames, {summary['valid_fraction']:.2%} valid ({summary['invalid_frames']} invalid); "
+          f"largest signed distance {summary['max_distance_deg']:.3g} deg", file=sys.stderr)
+    return 0
+
+
+def cmd_correct(args):
+    from ._validation import as_quats
+    from .io import write_quaternions_csv
+
+    model, learned = _load_for(args)
+    track = _track(args)
+    q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
     corrected = np.atleast_2d(model.correct(q))
-    write_quaternions_csv(args.output, corrected, {"winner": np.atleast_1d(model.winner(q))})
-    print(f"corrected {len(q)} orientations (paper mode: winning prototype); wrote {args.output}", file=sys.stderr)
+    extra = {"file": np.asarray(track.files, dtype=object)[track.file_index], "frame": track.frame}
+    if learned:
+        valid = np.atleast_1d(model.is_valid(q))
+        extra["changed"] = ~valid
+        what = (f"{int((~valid).sum())} invalid moved onto the learned boundary ({model.mode} mode), "
+                f"{int(valid.sum())} valid unchanged")
+    else:
+        extra["winner"] = np.atleast_1d(model.winner(q))
+        what = "paper mode: winning prototype"
+    write_quaternions_csv(args.output, corrected, extra)
+    print(f"corrected {len(q)} orientations ({what}); wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args):
+    from .io import load_model
+    from .learned import LearnedConstraint
+    from .plots import model_plot
+
+    model = load_model(args.model)
+    if not isinstance(model, LearnedConstraint):
+        raise ValueError(f"{args.model} holds a {type(model).__name__}; `plot` draws learned constraints "
+                         "(from `jointsom fit-motion`).")
+    title = args.title
+    if title is None:
+        src = model.source_ or {}
+        title = f"{src.get('joint') or 'learned region'}: {len(model.samples_)} frames"
+    model_plot(args.output, model, title=title, twists=args.twists)
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def cmd_evaluate_motion(args):
+    from .motion_eval import evaluate_motion, format_motion_table
+
+    result = evaluate_motion(args.data, args.out, quick=args.quick, seed=args.seed, n_random=args.random)
+    print(format_motion_table(result))
     return 0
 
 
@@ -263,13 +389,55 @@ def build_parser() -> argparse.ArgumentParser:
     common(f)
     f.set_defaults(func=cmd_fit)
 
-    c = sub.add_parser("check", help="winner and distance per row, and a summary")
+    def motion_files(sp):
+        sp.add_argument("data", nargs="+", metavar="FILE",
+                        help="motion files: .bvh, DeepMimic .txt/.json, .csv (qx,qy,qz,qw) or .npy (n, 4)")
+        sp.add_argument("--joint", default=None, help="joint name in BVH/DeepMimic files (default: the model's)")
+        sp.add_argument("--format", choices=["bvh", "deepmimic", "csv", "npy"], default=None,
+                        help="file format (default: from each suffix)")
+        sp.add_argument("--scalar-first", action="store_true", help=".npy rows are (w, x, y, z)")
+
+    fm = sub.add_parser("fit-motion", help="learn one joint's range of motion from recorded motion")
+    motion_files(fm)
+    fm.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
+    fm.add_argument("--rows", type=int, default=10)
+    fm.add_argument("--cols", type=int, default=10)
+    fm.add_argument("--layers", type=int, default=9, help="lattice layers (default 9: joint rotations carry twist)")
+    fm.add_argument("--k", type=int, default=16, help="samples per local hull (default 16)")
+    fm.add_argument("--margin", type=float, default=None,
+                    help="margin in units of h; default: calibrated by --recall on held-out files or blocks")
+    fm.add_argument("--recall", type=float, default=0.99,
+                    help="fraction of held-out frames the calibrated margin accepts (default 0.99)")
+    fm.add_argument("--folds", type=int, default=5, help="contiguous blocks held out when there is one file (default 5)")
+    fm.add_argument("--axis", type=_axis_arg, default=None, help="rest axis X,Y,Z (default: from the file)")
+    fm.add_argument("--seed", type=int, default=0)
+    common(fm)
+    fm.set_defaults(func=cmd_fit_motion)
+
+    c = sub.add_parser("check", help="per-frame validity (learned models) or winner and distance (maps)")
     c.add_argument("model")
-    c.add_argument("data")
-    c.add_argument("--json", action="store_true")
-    c.add_argument("--scalar-first", action="store_true")
+    motion_files(c)
+    c.add_argument("--json", action="store_true", help='print {"frames": N, "valid_fraction": f, ...}')
     common(c)
     c.set_defaults(func=cmd_check)
+
+    pl = sub.add_parser("plot", help="draw a learned region: limb directions on the sphere")
+    pl.add_argument("model")
+    pl.add_argument("-o", "--output", required=True, help="PNG to write")
+    pl.add_argument("--title", default=None)
+    pl.add_argument("--twists", type=int, default=24, help="twist angles tried per limb direction (default 24)")
+    common(pl)
+    pl.set_defaults(func=cmd_plot)
+
+    em = sub.add_parser("evaluate-motion", help="held-out recall against random-orientation volume on the shared "
+                        "shoulder recordings, against the baselines")
+    em.add_argument("--data", default="../shared/data", help="folder with mocap/cmu and mocap/deepmimic")
+    em.add_argument("--out", default="motion-results", help="output folder (motion.json, motion.md, PNGs)")
+    em.add_argument("--quick", action="store_true", help="fewer parts and random orientations (smoke test)")
+    em.add_argument("--random", type=int, default=100_000, help="uniform random orientations for the volume")
+    em.add_argument("--seed", type=int, default=0)
+    common(em)
+    em.set_defaults(func=cmd_evaluate_motion)
 
     e = sub.add_parser("experiment", help="the paper's Figure 2 sweeps, figures and a report of its claims")
     e.add_argument("which", choices=["fig2a", "fig2b", "fig2c", "fig2d", "all"])
@@ -293,11 +461,10 @@ def build_parser() -> argparse.ArgumentParser:
     common(cp)
     cp.set_defaults(func=cmd_compare)
 
-    k = sub.add_parser("correct", help="write each row's correction (paper mode) as CSV")
+    k = sub.add_parser("correct", help="write corrected quaternions (CSV qx,qy,qz,qw,file,frame,...)")
     k.add_argument("model")
-    k.add_argument("data")
-    k.add_argument("-o", "--output", required=True, help="CSV to write (qx,qy,qz,qw,winner)")
-    k.add_argument("--scalar-first", action="store_true")
+    motion_files(k)
+    k.add_argument("-o", "--output", required=True, help="CSV to write")
     common(k)
     k.set_defaults(func=cmd_correct)
     return p

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, _core
+from ._validation import UNIT_TOL
 from .errors import DataFileError, ModelFileError
 
 __all__ = [
@@ -34,7 +35,8 @@ __all__ = [
 ]
 
 MODEL_FORMAT = "jointsom-model"
-MODEL_SCHEMA_VERSION = 1
+#: 2 added LearnedConstraint models (with their samples); version 1 files (maps) are still read.
+MODEL_SCHEMA_VERSION = 2
 #: Column names of quaternion tables, scalar-last.
 QUAT_COLUMNS = ("qx", "qy", "qz", "qw")
 #: Model files larger than this are refused before parsing.
@@ -52,6 +54,13 @@ def atomic_write(path, mode="w", **kwargs):
         raise FileNotFoundError(f"Cannot write {path}: folder {folder} does not exist.")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     try:
+        # mkstemp makes the file private (0600); give it the mode a plain
+        # open() would (or the replaced file's).
+        try:
+            mode_bits = path.stat().st_mode & 0o777
+        except FileNotFoundError:
+            mode_bits = 0o666 & ~_umask()
+        os.chmod(tmp, mode_bits)
         with os.fdopen(fd, mode, **kwargs) as f:
             yield f
             f.flush()
@@ -61,6 +70,12 @@ def atomic_write(path, mode="w", **kwargs):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 # -- quaternion tables --------------------------------------------------------------
@@ -162,19 +177,13 @@ def _cell(v):
 # -- model files ----------------------------------------------------------------------
 
 
-def save_model(model, path) -> None:
-    """Write a fitted :class:`QuaternionSOM` as versioned JSON, atomically."""
+def _som_doc(model) -> dict:
     som = model._fitted()
     params = model.get_params()
     params.pop("progress")
     params.pop("random_state")
     rows, cols, layers = som.shape
-    doc = {
-        "format": MODEL_FORMAT,
-        "schema_version": MODEL_SCHEMA_VERSION,
-        "model": "QuaternionSOM",
-        "written_by": f"jointsom {__version__}",
-        "quaternion_order": "xyzw",
+    return {
         "params": params,
         "lattice": {"rows": rows, "cols": cols, "layers": layers},
         "prototypes": som.prototypes().tolist(),
@@ -186,7 +195,42 @@ def save_model(model, path) -> None:
             "fit_seconds": model.fit_seconds_,
         },
     }
-    text = json.dumps(doc, indent=1, allow_nan=False)
+
+
+def save_model(model, path, *, metadata: dict | None = None) -> None:
+    """Write a fitted :class:`QuaternionSOM` or :class:`LearnedConstraint`
+    as versioned JSON, atomically. ``metadata`` (JSON-able, for example the
+    source files and joint) is stored under ``"source"``."""
+    from .learned import LearnedConstraint
+
+    head = {
+        "format": MODEL_FORMAT,
+        "schema_version": MODEL_SCHEMA_VERSION,
+        "model": type(model).__name__,
+        "written_by": f"jointsom {__version__}",
+        "quaternion_order": "xyzw",
+    }
+    if isinstance(model, LearnedConstraint):
+        model._fitted()
+        p = model.get_params()
+        doc = {
+            **head,
+            "params": {"k": p["k"], "margin": float(p["margin"]), "reach": p["reach"], "max_iter": p["max_iter"],
+                       "mode": p["mode"], "axis": [float(v) for v in model.axis_]},
+            "som": _som_doc(model.som_),
+            "h": model.h_,
+            "samples": model.samples_.tolist(),
+            "owners": model.owners_.tolist(),
+            "calibration": model.calibration_,
+        }
+    else:
+        doc = {**head, **_som_doc(model)}
+    if metadata:
+        doc["source"] = metadata
+    try:
+        text = json.dumps(doc, indent=1, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"cannot write {path}: the model holds a value JSON cannot store ({exc}).") from None
     with atomic_write(path, "w", encoding="utf-8") as f:
         f.write(text)
         f.write("\n")
@@ -204,19 +248,34 @@ def _typed(value, types, name, path, what):
     return value
 
 
-def load_model(path):
-    """Read a model file written by :func:`save_model`.
+def _array(value, shape, name, path, what):
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ModelFileError(f"{path}: field `{name}` is not a rectangular array of numbers; expected {what}.") from None
+    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
+        raise ModelFileError(f"{path}: field `{name}` has shape {arr.shape}; expected {what}.")
+    if not np.isfinite(arr).all():
+        raise ModelFileError(f"{path}: field `{name}` holds non-finite numbers; expected finite values.")
+    return arr
 
-    Every field is checked: format and schema version, parameters, lattice,
-    and a prototype array of shape (rows * cols * layers, 4) of finite
-    numbers. The error names the broken field.
+
+MODEL_KINDS = ("QuaternionSOM", "LearnedConstraint")
+
+
+def load_model(path):
+    """Read a model file written by :func:`save_model`: a
+    :class:`QuaternionSOM` or a :class:`LearnedConstraint`.
+
+    Every field is checked: format and schema version (1 and 2 are read;
+    version 1 files hold maps only), parameters, lattice, and arrays of
+    the right shape of finite numbers. The error names the broken field.
+    Source metadata, if any, is in the model's ``source_`` attribute.
 
     Raises
     ------
     ModelFileError
     """
-    from .som import SCHEDULE_FIELDS, QuaternionSOM
-
     path = Path(path)
     size = path.stat().st_size
     if size > MAX_MODEL_BYTES:
@@ -226,6 +285,8 @@ def load_model(path):
             doc = json.load(f, parse_constant=_reject_constant)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ModelFileError(f"{path}: not valid JSON ({exc}).") from None
+    except RecursionError:
+        raise ModelFileError(f"{path}: nested too deeply to be a jointsom model.") from None
     if not isinstance(doc, dict):
         raise ModelFileError(f"{path}: expected a JSON object at the top level, got {type(doc).__name__}.")
     if _field(doc, "format", path) != MODEL_FORMAT:
@@ -241,50 +302,53 @@ def load_model(path):
     if version < 1:
         raise ModelFileError(f"{path}: schema_version {version} is not a version jointsom ever wrote (1 to {MODEL_SCHEMA_VERSION}).")
     kind = _field(doc, "model", path)
-    if kind != "QuaternionSOM":
-        raise ModelFileError(f"{path}: field `model` is {kind!r}; expected 'QuaternionSOM'.")
+    allowed = MODEL_KINDS if version >= 2 else MODEL_KINDS[:1]
+    if kind not in allowed:
+        raise ModelFileError(f"{path}: field `model` is {kind!r}; expected one of {', '.join(map(repr, allowed))} "
+                             f"(schema version {version}).")
     if _field(doc, "quaternion_order", path) != "xyzw":
         raise ModelFileError(f"{path}: field `quaternion_order` is {doc['quaternion_order']!r}; expected 'xyzw'.")
+    if kind == "QuaternionSOM":
+        model = _som_from_doc(doc, path, "")
+    else:
+        model = _learned_from_doc(doc, path)
+    source = doc.get("source")
+    model.source_ = source if isinstance(source, dict) else None
+    return model
 
-    params = _field(doc, "params", path)
-    _typed(params, (dict,), "params", path, "an object")
+
+def _som_from_doc(doc, path, where):
+    from .som import SCHEDULE_FIELDS, QuaternionSOM
+
+    params = _typed(_field(doc, "params", path, where), (dict,), f"{where}params", path, "an object")
     kwargs = {}
     for k in (*SCHEDULE_FIELDS, "max_epochs", "init_range"):
-        v = _field(params, k, path, "params.")
+        v = _field(params, k, path, f"{where}params.")
         kind_ = (int,) if k.endswith("period") or k == "max_epochs" else (int, float)
-        kwargs[k] = _typed(v, kind_, f"params.{k}", path, "an integer" if kind_ == (int,) else "a number")
-    kwargs["sign"] = _typed(_field(params, "sign", path, "params."), (str,), "params.sign", path, "'nearest' or 'strict'")
-    kwargs["align_signs"] = _typed(_field(params, "align_signs", path, "params."), (bool,), "params.align_signs", path, "true or false")
+        kwargs[k] = _typed(v, kind_, f"{where}params.{k}", path, "an integer" if kind_ == (int,) else "a number")
+    kwargs["sign"] = _typed(_field(params, "sign", path, f"{where}params."), (str,), f"{where}params.sign", path,
+                            "'nearest' or 'strict'")
+    kwargs["align_signs"] = _typed(_field(params, "align_signs", path, f"{where}params."), (bool,),
+                                   f"{where}params.align_signs", path, "true or false")
 
-    lattice = _typed(_field(doc, "lattice", path), (dict,), "lattice", path, "an object")
+    lattice = _typed(_field(doc, "lattice", path, where), (dict,), f"{where}lattice", path, "an object")
     shape = []
     for k in ("rows", "cols", "layers"):
-        v = _typed(_field(lattice, k, path, "lattice."), (int,), f"lattice.{k}", path, "an integer >= 1")
+        v = _typed(_field(lattice, k, path, f"{where}lattice."), (int,), f"{where}lattice.{k}", path, "an integer >= 1")
         if v < 1:
-            raise ModelFileError(f"{path}: field `lattice.{k}` is {v}; expected an integer >= 1.")
+            raise ModelFileError(f"{path}: field `{where}lattice.{k}` is {v}; expected an integer >= 1.")
         shape.append(v)
     n_nodes = math.prod(shape)
-    protos = _field(doc, "prototypes", path)
-    try:
-        arr = np.asarray(protos, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ModelFileError(
-            f"{path}: field `prototypes` is not a rectangular array of numbers; expected {n_nodes} rows of 4."
-        ) from None
-    if arr.shape != (n_nodes, 4):
-        raise ModelFileError(
-            f"{path}: field `prototypes` has shape {arr.shape}; expected ({n_nodes}, 4) for a "
-            f"{shape[0]} x {shape[1]} x {shape[2]} lattice."
-        )
-    if not np.isfinite(arr).all():
-        raise ModelFileError(f"{path}: field `prototypes` holds non-finite numbers; expected finite weights.")
+    arr = _array(_field(doc, "prototypes", path, where), (n_nodes, 4), f"{where}prototypes", path,
+                 f"({n_nodes}, 4) for a {shape[0]} x {shape[1]} x {shape[2]} lattice")
 
-    training = _typed(_field(doc, "training", path), (dict,), "training", path, "an object")
-    seed = _typed(_field(training, "seed", path, "training."), (int,), "training.seed", path, "an integer")
-    n_epochs = _typed(_field(training, "n_epochs", path, "training."), (int,), "training.n_epochs", path, "an integer")
-    converged = _typed(_field(training, "converged", path, "training."), (bool,), "training.converged", path, "true or false")
-    n_train = _typed(_field(training, "n_train", path, "training."), (int,), "training.n_train", path, "an integer")
-    seconds = _typed(_field(training, "fit_seconds", path, "training."), (int, float), "training.fit_seconds", path, "a number")
+    training = _typed(_field(doc, "training", path, where), (dict,), f"{where}training", path, "an object")
+    t = f"{where}training."
+    seed = _typed(_field(training, "seed", path, t), (int,), f"{t}seed", path, "an integer")
+    n_epochs = _typed(_field(training, "n_epochs", path, t), (int,), f"{t}n_epochs", path, "an integer")
+    converged = _typed(_field(training, "converged", path, t), (bool,), f"{t}converged", path, "true or false")
+    n_train = _typed(_field(training, "n_train", path, t), (int,), f"{t}n_train", path, "an integer")
+    seconds = _typed(_field(training, "fit_seconds", path, t), (int, float), f"{t}fit_seconds", path, "a number")
 
     try:
         model = QuaternionSOM(shape[0], shape[1], shape[2], **kwargs, random_state=seed)
@@ -300,6 +364,52 @@ def load_model(path):
     model.n_features_in_ = 4
     model.training_winners_ = None
     return model
+
+
+def _learned_from_doc(doc, path):
+    from .learned import LearnedConstraint
+
+    som = _som_from_doc(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"), path, "som.")
+    params = _typed(_field(doc, "params", path), (dict,), "params", path, "an object")
+    kw = {}
+    for k in ("k", "reach", "max_iter"):
+        kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
+    kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
+    kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+    axis = _array(_field(params, "axis", path, "params."), (3,), "params.axis", path, "3 numbers (the rest axis)")
+    samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
+    if len(samples) == 0:
+        raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
+    norms = np.linalg.norm(samples, axis=1)
+    if not (np.abs(norms - 1) <= UNIT_TOL).all():
+        i = int(np.argmax(np.abs(norms - 1)))
+        raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "
+                             f"(|norm - 1| <= {UNIT_TOL:g}).")
+    owners = _field(doc, "owners", path)
+    if not isinstance(owners, list) or len(owners) != len(samples) or not all(
+        isinstance(o, int) and not isinstance(o, bool) and 0 <= o < len(som.prototypes_) for o in owners
+    ):
+        raise ModelFileError(f"{path}: field `owners` must list one node index (0 to {len(som.prototypes_) - 1}) "
+                             f"per sample ({len(samples)}).")
+    h = _typed(_field(doc, "h", path), (int, float), "h", path, "a number")
+    cal = doc.get("calibration")
+    try:
+        model = LearnedConstraint(*som.shape_, **kw, axis=axis, random_state=som.seed_)
+        model.axis_ = np.asarray(as_axis_checked(axis))
+        model._build(som, np.ascontiguousarray(samples), np.asarray(owners, dtype=np.uint32))
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: {exc}") from None
+    if not math.isclose(model.h_, h, rel_tol=1e-9, abs_tol=1e-15):
+        raise ModelFileError(f"{path}: field `h` is {h!r} but the stored samples give {model.h_!r}; "
+                             "the samples, owners or map were changed after the file was written.")
+    model.calibration_ = cal if isinstance(cal, dict) else None
+    return model
+
+
+def as_axis_checked(axis):
+    from ._validation import as_axis
+
+    return as_axis(axis, "params.axis")
 
 
 def _reject_constant(name):

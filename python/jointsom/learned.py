@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_quats, check_choice, check_float, check_int, output_quats, output_rows
-from .errors import NotFittedError
-from .quat import align_hemisphere
+from ._validation import as_axis, as_quats, check_choice, check_float, check_int, output_quats, output_rows
+from .errors import InvalidParameterError, NotFittedError
+from .quat import X_AXIS, align_hemisphere
 from .som import QuaternionSOM
 
 __all__ = ["LearnedConstraint"]
@@ -37,7 +37,11 @@ class LearnedConstraint:
         Tolerance outside the local hulls, in units of ``h_`` (the median
         nearest-neighbour angle of the samples). 0 accepts only the hulls
         (tighter); the default 0.5 makes up for the samples lying about
-        ``h_ / 2`` inside the true boundary; larger is looser.
+        ``h_ / 2`` inside the true boundary; larger is looser. It may be
+        changed after ``fit`` (the index does not depend on it), and
+        :meth:`calibrate` chooses it from held-out parts of the data, which
+        recorded motion needs (frames along a trajectory sample the range
+        of motion far more densely along it than across it).
     reach : int
         Lattice radius of the candidate search around the winning node.
     max_iter : int
@@ -45,6 +49,12 @@ class LearnedConstraint:
     mode : {"learned", "paper"}
         ``"paper"``: ``correct`` returns the winning prototype (the paper's
         behaviour, unchanged); validity is still the learned one.
+    axis : array_like (3,)
+        The limb's rest axis in the joint frame (default +x, the paper's).
+        Validity and correction work on whole rotations and do not use it;
+        it is kept for the limb-direction views (:meth:`limbs`, plots), the
+        swing/twist split and model files. For BVH joints it is the child
+        bone's direction (:meth:`jointsom.motion.BvhMotion.rest_axis`).
     random_state, progress
         As :class:`QuaternionSOM`.
 
@@ -53,15 +63,41 @@ class LearnedConstraint:
     som_ : QuaternionSOM
     h_ : float
         Median nearest-neighbour angle of the training samples (radians).
+    locality_ : float
+        How far beyond its nearest sample a query's local hull may reach
+        (radians): the 95th percentile of the samples' angle to their
+        ``k``-th nearest neighbour. A query farther than this from every
+        sample is outside.
+    samples_ : ndarray (n, 4)
+        The training orientations (unit, signs aligned), scalar-last.
+    calibration_ : dict or None
+        What :meth:`calibrate` measured.
     """
 
     def __init__(self, rows=30, cols=30, layers=1, *, k=16, margin=0.5, reach=4, max_iter=16,
-                 mode="learned", random_state=None, progress=False):
+                 mode="learned", axis=X_AXIS, random_state=None, progress=False):
         self.rows, self.cols, self.layers = rows, cols, layers
         self.k, self.margin, self.reach, self.max_iter = k, margin, reach, max_iter
         self.mode = mode
+        self.axis = axis
         self.random_state = random_state
         self.progress = progress
+
+    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "random_state", "progress")
+
+    def get_params(self, deep=True):
+        return {k: getattr(self, k) for k in self._PARAMS}
+
+    def set_params(self, **params):
+        for k, v in params.items():
+            if k not in self._PARAMS:
+                raise InvalidParameterError(f"{k!r} is not a parameter of LearnedConstraint; expected one of {', '.join(self._PARAMS)}.")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self):
+        return (f"LearnedConstraint({self.rows}, {self.cols}, {self.layers}, k={self.k}, margin={self.margin!r}, "
+                f"mode={self.mode!r}, axis={tuple(as_axis(self.axis))})")
 
     def fit(self, q, y=None, *, scalar_first: bool = False):
         """Learn the region from valid orientations ``q`` (scalar-last unless
@@ -71,21 +107,125 @@ class LearnedConstraint:
         reach = check_int(self.reach, "reach", 0)
         max_iter = check_int(self.max_iter, "max_iter", 1)
         check_choice(self.mode, "mode", {"learned", "paper"})
+        self.axis_ = np.asarray(as_axis(self.axis))
         data, _ = as_quats(q, scalar_first=scalar_first)
         data = align_hemisphere(data)
         som = QuaternionSOM(self.rows, self.cols, self.layers, random_state=self.random_state,
                             progress=self.progress).fit(data)
         owners = np.ascontiguousarray(som.training_winners_, dtype=np.uint32)
-        self._inner = _core.Learned(som._som, data, owners, k, margin, reach, max_iter)
-        self.som_ = som
-        self.h_ = self._inner.h
+        self._build(som, data, owners)
+        self.calibration_ = None
         return self
+
+    def _build(self, som, data, owners):
+        """The Rust index from a trained map, the samples and their nodes."""
+        self._inner = _core.Learned(som._som, np.ascontiguousarray(data), owners, int(self.k), float(self.margin),
+                                    int(self.reach), int(self.max_iter))
+        self.som_ = som
+        self.samples_ = data
+        self.owners_ = owners
+        self.h_ = self._inner.h
+        self.locality_ = self._inner.locality
+        self.n_features_in_ = 4
 
     def _fitted(self):
         inner = getattr(self, "_inner", None)
         if inner is None:
             raise NotFittedError("This LearnedConstraint is not fitted yet; call fit(q) first.")
+        if inner.margin != self.margin:
+            inner.set_margin(check_float(self.margin, "margin", 0.0, None))
         return inner
+
+    def hull_distance(self, q, *, degrees: bool = False, scalar_first: bool = False):
+        """Rotation angle from each orientation to the convex hull of its
+        nearest training samples (0 inside). ``is_valid`` is ``hull_distance
+        <= margin * h_``, so one call gives validity for every margin."""
+        inner = self._fitted()
+        arr, single = as_quats(q, scalar_first=scalar_first)
+        d = inner.hull_distance(arr)
+        return output_rows(np.degrees(d) if degrees else d, single)
+
+    def limbs(self, q=None, *, scalar_first: bool = False):
+        """Limb directions (the rest axis rotated) of ``q``, or of the
+        training samples when ``q`` is None."""
+        self._fitted()
+        arr = self.samples_ if q is None else as_quats(q, scalar_first=scalar_first)[0]
+        return _core.quat_to_limbs(np.ascontiguousarray(arr), tuple(self.axis_))
+
+    def calibrate(self, recall=0.99, *, groups=None, folds=5):
+        """Choose ``margin`` so that a fraction ``recall`` of held-out
+        training orientations is accepted, and return ``self``.
+
+        The samples are split into ``groups`` (one label per sample, for
+        example the file or clip each frame came from; at least two
+        distinct labels), or else into ``folds`` contiguous blocks in the
+        order given (recorded frames: neighbouring frames must not be both
+        trained on and held out, or the estimate is far too optimistic).
+        Each part is held out in turn from a map refitted with the same
+        parameters on the rest; its ``hull_distance / h`` values are pooled
+        and ``margin`` is their ``recall`` quantile. The refits use seeds
+        derived from ``random_state``. Results are in ``calibration_``.
+        """
+        self._fitted()
+        recall = check_float(recall, "recall", 0.0, 1.0, lo_open=True)
+        n = len(self.samples_)
+        if groups is None:
+            folds = check_int(folds, "folds", 2, n)
+            labels = np.arange(n) * folds // n
+        else:
+            labels = np.asarray(groups)
+            if labels.shape != (n,):
+                raise InvalidParameterError(
+                    f"groups has shape {labels.shape}; expected one label per training sample ({n},)."
+                )
+            if len(np.unique(labels)) < 2:
+                raise InvalidParameterError("groups holds one label; calibration needs at least two parts to hold out.")
+        scores = []
+        base = int(np.random.SeedSequence(self.som_.seed_).generate_state(1)[0])
+        for i, g in enumerate(np.unique(labels)):
+            held = labels == g
+            if held.all() or not held.any():
+                continue
+            part = LearnedConstraint(**{**self.get_params(), "random_state": base + 1 + i, "progress": False})
+            part.fit(self.samples_[~held])
+            scores.append(part._inner.hull_distance(np.ascontiguousarray(self.samples_[held])) / part.h_)
+        s = np.concatenate(scores)
+        self.margin = float(np.quantile(s, recall, method="higher"))
+        self.calibration_ = {
+            "recall": recall,
+            "parts": len(scores),
+            "split": "groups" if groups is not None else f"{folds} contiguous blocks",
+            "margin": self.margin,
+            "held_out": int(len(s)),
+        }
+        self._fitted()
+        return self
+
+    def save(self, path) -> None:
+        """Write the fitted constraint as versioned JSON (samples, map,
+        parameters), atomically; see :func:`jointsom.io.save_model`."""
+        from .io import save_model
+
+        save_model(self, path)
+
+    def save_with_source(self, path, source: dict) -> None:
+        """:meth:`save` with metadata on where the data came from (files,
+        joint), read back as ``source_``."""
+        from .io import save_model
+
+        save_model(self, path, metadata=source)
+        self.source_ = source
+
+    @classmethod
+    def load(cls, path) -> "LearnedConstraint":
+        from .io import load_model
+
+        model = load_model(path)
+        if not isinstance(model, cls):
+            from .errors import ModelFileError
+
+            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a LearnedConstraint.")
+        return model
 
     def is_valid(self, q, *, scalar_first: bool = False):
         """Whether each orientation is inside the learned region."""

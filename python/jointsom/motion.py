@@ -23,7 +23,10 @@ import numpy as np
 from . import _core
 from .errors import DataFileError
 
-__all__ = ["MotionFileError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic", "DEEPMIMIC_JOINTS"]
+__all__ = [
+    "MotionFileError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic", "DEEPMIMIC_JOINTS",
+    "DEEPMIMIC_REST_AXES", "JointTrack", "load_joint", "MOTION_FORMATS", "infer_format",
+]
 
 
 class MotionFileError(DataFileError):
@@ -225,6 +228,14 @@ DEEPMIMIC_JOINTS = {
     "left_hip": 30, "left_ankle": 35, "left_shoulder": 39,
 }
 _DEEPMIMIC_WIDTH = 44
+#: Rest axes (the child body's direction in the joint frame) of the
+#: humanoid3d joints that have a child joint, from
+#: ``humanoid3d_character.txt`` (elbows and knees hang along -y, the neck
+#: above the chest along +y).
+DEEPMIMIC_REST_AXES = {
+    "root": (0.0, 1.0, 0.0), "chest": (0.0, 1.0, 0.0), "right_hip": (0.0, -1.0, 0.0), "left_hip": (0.0, -1.0, 0.0),
+    "right_shoulder": (0.0, -1.0, 0.0), "left_shoulder": (0.0, -1.0, 0.0),
+}
 
 
 def read_deepmimic(path, joint: str) -> np.ndarray:
@@ -259,3 +270,125 @@ def read_deepmimic(path, joint: str) -> np.ndarray:
     c = DEEPMIMIC_JOINTS[joint]
     wxyz = arr[:, c:c + 4]
     return np.ascontiguousarray(wxyz[:, [1, 2, 3, 0]])
+
+
+#: Motion file formats, and the suffixes they are inferred from.
+MOTION_FORMATS = {"bvh": (".bvh",), "deepmimic": (".txt", ".json"), "csv": (".csv",), "npy": (".npy",)}
+
+
+def infer_format(path) -> str:
+    """The motion format of ``path`` from its suffix (``.bvh``, ``.csv``,
+    ``.npy``; ``.txt``/``.json`` are DeepMimic clips)."""
+    suffix = Path(path).suffix.lower()
+    for fmt, suffixes in MOTION_FORMATS.items():
+        if suffix in suffixes:
+            return fmt
+    raise MotionFileError(
+        f"{path}: cannot tell the format from the suffix {suffix!r}; expected .bvh, .csv, .npy or a DeepMimic "
+        ".txt/.json clip, or pass format= (--format) as one of bvh, deepmimic, csv, npy."
+    )
+
+
+@dataclass
+class JointTrack:
+    """One joint's rotations from one or more motion files, concatenated.
+
+    ``quaternions`` are scalar-last ``(x, y, z, w)`` as read (not yet
+    normalised: the functions that take them normalise and count non-unit
+    rows in one warning); ``file_index`` and ``frame`` give each row's file
+    (into ``files``) and frame number within it.
+    """
+
+    joint: str | None
+    files: list[str]
+    formats: list[str]
+    quaternions: np.ndarray
+    file_index: np.ndarray
+    frame: np.ndarray
+    rest_axis: np.ndarray | None
+
+    def metadata(self) -> dict:
+        return {
+            "joint": self.joint,
+            "files": self.files,
+            "formats": self.formats,
+            "frames": int(len(self.quaternions)),
+            "rest_axis": None if self.rest_axis is None else [float(v) for v in self.rest_axis],
+        }
+
+
+def load_joint(paths, joint: str | None = None, *, format: str | None = None, scalar_first: bool = False) -> JointTrack:
+    """Read one joint's rotations from motion files of any supported format.
+
+    Parameters
+    ----------
+    paths : path or list of paths
+        BVH files (any rig), DeepMimic clips, CSV (header ``qx,qy,qz,qw``)
+        or NPY ``(n, 4)`` quaternion tracks. Files may mix formats.
+    joint : str
+        The joint's name (required for BVH and DeepMimic; CSV and NPY hold
+        one track each and ignore it).
+    format : {"bvh", "deepmimic", "csv", "npy"}, optional
+        Inferred from each suffix when omitted.
+    scalar_first : bool
+        NPY rows are ``(w, x, y, z)``.
+
+    The rest axis is the BVH child bone's direction (all BVH files must
+    agree), the humanoid3d one for DeepMimic (:data:`DEEPMIMIC_REST_AXES`),
+    None for CSV/NPY tracks.
+
+    Raises
+    ------
+    MotionFileError
+        Unknown format or joint, malformed file (with the line number),
+        files whose rest axes disagree.
+    DataFileError
+        Malformed CSV or NPY tracks.
+    """
+    from .io import read_quaternions
+
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise MotionFileError("no motion files given; expected at least one .bvh, DeepMimic, .csv or .npy file.")
+    if format is not None and format not in MOTION_FORMATS:
+        raise MotionFileError(f"unknown motion format {format!r}; expected one of {', '.join(MOTION_FORMATS)}.")
+    qs, fmts, axis, axis_from = [], [], None, None
+    for p in paths:
+        fmt = format or infer_format(p)
+        fmts.append(fmt)
+        this_axis = None
+        if fmt in ("bvh", "deepmimic") and not joint:
+            raise MotionFileError(f"{p}: a {fmt} file holds many joints; name one (--joint NAME).")
+        if fmt == "bvh":
+            m = read_bvh(p)
+            q = m.local_quaternions(joint)
+            this_axis = m.rest_axis(joint)
+        elif fmt == "deepmimic":
+            q = read_deepmimic(p, joint)
+            a = DEEPMIMIC_REST_AXES.get(joint)
+            this_axis = None if a is None else np.asarray(a)
+        else:
+            q = read_quaternions(p)
+            if scalar_first:
+                q = np.ascontiguousarray(q[:, [1, 2, 3, 0]])
+        if this_axis is not None:
+            if axis is None:
+                axis, axis_from = this_axis, p
+            elif not np.allclose(axis, this_axis, atol=1e-6):
+                raise MotionFileError(
+                    f"{p}: joint {joint!r} has rest axis {np.round(this_axis, 6).tolist()} but {axis_from} gives "
+                    f"{np.round(axis, 6).tolist()}; the files come from different rigs. Fit them separately."
+                )
+        qs.append(np.asarray(q, dtype=np.float64))
+    lengths = [len(q) for q in qs]
+    return JointTrack(
+        joint=joint,
+        files=[str(p) for p in paths],
+        formats=fmts,
+        quaternions=np.ascontiguousarray(np.concatenate(qs)),
+        file_index=np.repeat(np.arange(len(paths)), lengths),
+        frame=np.concatenate([np.arange(n) for n in lengths]),
+        rest_axis=axis,
+    )

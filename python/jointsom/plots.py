@@ -6,7 +6,7 @@ from collections import defaultdict
 
 import numpy as np
 
-__all__ = ["figure2_panel", "PANELS"]
+__all__ = ["figure2_panel", "PANELS", "model_plot", "motion_curves_plot"]
 
 #: Per panel: x field, x label, series field (or None), log-x, title.
 PANELS = {
@@ -130,3 +130,156 @@ def region_plot(path, *, train, learned, ideal, test, title, n_arrows=60, grid=1
         with atomic_write(out, "wb") as f:
             fig.savefig(f, format=fmt, dpi=110)
     plt.close(fig)
+
+
+def _frame(axis):
+    """An orthonormal frame (axis, u, v) about a rest axis."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(helper, a)
+    u /= np.linalg.norm(u)
+    return a, u, np.cross(a, u)
+
+
+def _azimuthal_about(v, axis):
+    """Azimuthal equidistant projection about ``axis`` (degrees)."""
+    a, u, w = _frame(axis)
+    theta = np.degrees(np.arctan2(np.linalg.norm(np.cross(v, a), axis=1), v @ a))
+    phi = np.arctan2(v @ w, v @ u)
+    return theta * np.cos(phi), theta * np.sin(phi)
+
+
+def _save(fig, path, plt):
+    from .io import atomic_write
+
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=110)
+    plt.close(fig)
+
+
+def reachable_directions(model, axis, *, grid=91, twists=24):
+    """On a polar grid of limb directions about ``axis``: whether some
+    twist (of ``twists`` tried) makes the orientation valid. Returns
+    ``(x, y, ok)`` in azimuthal-equidistant degrees."""
+    from . import _core
+
+    a, u, w = _frame(axis)
+    th, ph = np.meshgrid(np.linspace(0.0, 179.0, grid), np.linspace(-np.pi, np.pi, 2 * grid - 1))
+    d = (np.cos(np.radians(th))[..., None] * a
+         + np.sin(np.radians(th))[..., None] * (np.cos(ph)[..., None] * u + np.sin(ph)[..., None] * w)).reshape(-1, 3)
+    swing = _core.limbs_to_quat(np.ascontiguousarray(d), tuple(a))
+    ok = np.zeros(len(d), dtype=bool)
+    for t in np.linspace(-np.pi, np.pi, twists, endpoint=False):
+        tw = np.broadcast_to(np.r_[a * np.sin(t / 2), np.cos(t / 2)], swing.shape)
+        q = _core.quat_multiply(swing, np.ascontiguousarray(tw))
+        ok |= np.asarray(model.is_valid(q))
+    deg = th
+    return deg * np.cos(ph), deg * np.sin(ph), ok.reshape(th.shape)
+
+
+def model_plot(path, model, *, title="learned region", twists=24, grid=91):
+    """A learned constraint's region as limb directions on the sphere:
+    left, an azimuthal equidistant map about the rest axis; right, the
+    sphere itself. Training limbs, the map's prototypes (lattice lines on
+    layer 0) and the boundary of the directions some twist makes valid."""
+    plt = _pyplot()
+    axis = model.axis_
+    fig = plt.figure(figsize=(12, 6), constrained_layout=True)
+    ax = fig.add_subplot(1, 2, 1)
+    limbs = model.limbs()
+    tx, ty = _azimuthal_about(limbs, axis)
+    ax.scatter(tx, ty, s=2, c="0.55", label=f"training limbs ({len(limbs)})")
+    som = model.som_
+    rows, cols, layers = som.shape_
+    p = som.prototypes_ / np.linalg.norm(som.prototypes_, axis=1, keepdims=True)
+    pl = model.limbs(p)
+    px, py = _azimuthal_about(pl, axis)
+    idx = np.arange(rows * cols * layers).reshape(layers, rows, cols)[0]
+    for line in list(idx) + list(idx.T):
+        ax.plot(px[line], py[line], lw=0.4, c="tab:blue", alpha=0.5)
+    ax.scatter(px, py, s=3, c="tab:blue", label="prototypes")
+    gx, gy, ok = reachable_directions(model, axis, grid=grid, twists=twists)
+    cs = ax.contour(gx, gy, ok.astype(float), levels=[0.5], colors="tab:red", linewidths=1.3)
+    ax.plot([], [], c="tab:red", label=f"learned boundary (some of {twists} twists valid)")
+    ring = np.linspace(0, 2 * np.pi, 200)
+    for r in (45, 90, 135, 180):
+        ax.plot(r * np.cos(ring), r * np.sin(ring), c="0.85", lw=0.6, zorder=0)
+    ax.set_aspect("equal")
+    ax.set_xlim(-185, 185)
+    ax.set_ylim(-185, 185)
+    a = np.round(axis, 3).tolist()
+    ax.set_xlabel(f"degrees from the rest axis {a} (rings every 45)")
+    ax.set_title(title)
+    ax.legend(loc="lower left", fontsize=8)
+
+    a3, u, w = _frame(axis)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi, 20))
+    ax3.plot_wireframe(np.cos(uu) * np.sin(vv), np.sin(uu) * np.sin(vv), np.cos(vv), color="0.9", lw=0.4)
+    ax3.scatter(*limbs.T, s=2, c="0.45")
+    ax3.scatter(*pl.T, s=3, c="tab:blue")
+    for seg in cs.allsegs[0]:
+        if len(seg) < 2:
+            continue
+        th = np.radians(np.hypot(seg[:, 0], seg[:, 1]))
+        phi = np.arctan2(seg[:, 1], seg[:, 0])
+        d = np.cos(th)[:, None] * a3 + np.sin(th)[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
+        ax3.plot(*d.T, c="tab:red", lw=1.3)
+    ax3.quiver(0, 0, 0, *a3, color="k", lw=1.5, arrow_length_ratio=0.1)
+    ax3.set_box_aspect((1, 1, 1))
+    ax3.set_title("limb directions on the sphere (black: rest axis)")
+    _save(fig, path, plt)
+
+
+def motion_curves_plot(path, result):
+    """Held-out recall against random-orientation volume, one panel per
+    dataset, one curve per method (from :func:`jointsom.motion_eval.evaluate_motion`)."""
+    plt = _pyplot()
+    sets = result["datasets"]
+    fig, axes = plt.subplots(1, len(sets), figsize=(4.6 * len(sets), 4.4), constrained_layout=True, squeeze=False)
+    for ax, ds in zip(axes[0], sets):
+        for name, m in ds["methods"].items():
+            c = m["curve"]
+            style = dict(lw=2.0, c="tab:red") if name == "learned" else dict(lw=1.0)
+            ax.plot(np.maximum(c["volume"], 1e-6), c["recall"], label=name, **style)
+            if m.get("fitted") is not None:
+                ax.plot(max(m["fitted"]["volume"], 1e-6), m["fitted"]["recall"], "o", ms=4,
+                        c=style.get("c", ax.lines[-1].get_color()))
+        ax.axhline(0.95, c="0.7", lw=0.6, ls="--")
+        ax.set_xscale("log")
+        ax.set_xlim(1e-4, 1.0)
+        ax.set_ylim(0, 1.01)
+        ax.set_xlabel("random orientations accepted (volume)")
+        ax.set_ylabel("held-out frames accepted (recall)")
+        ax.set_title(f"{ds['name']} ({ds['frames']} frames, {ds['parts']} parts)", fontsize=10)
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("Held-out recall against volume (dots: each method as fitted; learned curve over its margin)")
+    _save(fig, path, plt)
+
+
+def sparse_plot(path, result):
+    """Learned and analytic curves for few training frames."""
+    plt = _pyplot()
+    sets = result["datasets"]
+    fig, axes = plt.subplots(1, len(sets), figsize=(4.6 * len(sets), 4.4), constrained_layout=True, squeeze=False)
+    colours = ["tab:orange", "tab:green", "tab:red"]
+    for ax, ds in zip(axes[0], sets):
+        for col, sp in zip(colours, ds["sparse"]):
+            lab = f"{sp['n_train']} frames"
+            ax.plot(np.maximum(sp["learned"]["volume"], 1e-6), sp["learned"]["recall"], c=col, lw=1.6, label=f"learned, {lab}")
+            ax.plot(np.maximum(sp["analytic"]["volume"], 1e-6), sp["analytic"]["recall"], c=col, lw=0.8, ls=":")
+            cal = sp["calibrated"]
+            ax.plot(max(cal["volume"], 1e-6), cal["recall"], "*", ms=9, c=col)
+            ax.plot(max(sp["analytic_fitted"]["volume"], 1e-6), sp["analytic_fitted"]["recall"], "s", ms=4, c=col)
+        ax.set_xscale("log")
+        ax.set_xlim(1e-4, 1.0)
+        ax.set_ylim(0, 1.01)
+        ax.set_xlabel("random orientations accepted (volume)")
+        ax.set_ylabel("held-out frames accepted (recall)")
+        ax.set_title(ds["name"], fontsize=10)
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("Sparse recordings: learned (solid) and analytic (dotted); stars: margin calibrated to 99%; squares: analytic as fitted")
+    _save(fig, path, plt)

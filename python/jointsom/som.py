@@ -288,4 +288,9 @@ class QuaternionSOM:
         """Read a model written by :meth:`save`; every field is checked."""
         from .io import load_model
 
-        return load_model(path)
+        model = load_model(path)
+        if not isinstance(model, cls):
+            from .errors import ModelFileError
+
+            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a QuaternionSOM.")
+        return model

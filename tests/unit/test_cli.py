@@ -52,7 +52,7 @@ def test_correct_writes_csv(files):
     assert r.returncode == 0, r.stderr
     m = js.load_model(files / "model.json")
     np.testing.assert_array_equal(js.read_quaternions(out), m.correct(np.load(files / "test.npy")))
-    assert out.read_text().splitlines()[0] == "qx,qy,qz,qw,winner"
+    assert out.read_text().splitlines()[0] == "qx,qy,qz,qw,file,frame,winner"
 
 
 def test_reproduce_json_small():

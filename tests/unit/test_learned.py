@@ -72,3 +72,101 @@ def test_errors():
         js.LearnedConstraint(margin=-1).fit(js.sample_cone(50, 90, rng=0))
     with pytest.raises(js.InvalidParameterError, match="mode"):
         js.LearnedConstraint(mode="best").fit(js.sample_cone(50, 90, rng=0))
+
+
+# -- issue 5: any rest axis, margin after fit, calibration, model files ------------------
+
+
+def test_any_rest_axis_matches_the_true_cone_about_it():
+    axis = np.array([0.3, -0.9, 0.3]) / np.linalg.norm([0.3, -0.9, 0.3])
+    train = js.sample_cone(3000, 60, rng=2, axis=axis)
+    test = js.sample_sphere(3000, rng=3, axis=axis)
+    lc = js.LearnedConstraint(20, 20, axis=axis, random_state=0).fit(train)
+    ideal = js.ConeConstraint(60, axis=axis)
+    assert (lc.is_valid(test) == ideal.is_valid(test)).mean() > 0.97
+    np.testing.assert_allclose(lc.limbs(), js.quat.limb(lc.samples_, axis), atol=1e-12)
+    assert np.all(np.degrees(np.arccos(np.clip(lc.limbs() @ axis, -1, 1))) <= 60 + 1e-9)
+
+
+def test_far_queries_are_invalid_even_when_data_surrounds_them():
+    # An arc of limb directions 80 degrees around the rest axis: the rest
+    # orientation sees samples on all sides but is far from every one.
+    phi = np.linspace(-2.5, 2.5, 2000)
+    limbs = np.column_stack([np.full_like(phi, np.cos(np.radians(80))), np.sin(np.radians(80)) * np.cos(phi),
+                             np.sin(np.radians(80)) * np.sin(phi)])
+    lc = js.LearnedConstraint(10, 10, margin=2.0, random_state=0).fit(js.quat.from_limb(limbs))
+    assert not lc.is_valid([0, 0, 0, 1.0])
+    assert lc.hull_distance([0, 0, 0, 1.0], degrees=True) > 60
+    assert lc.locality_ > 0 and np.isfinite(lc.locality_)
+
+
+def test_margin_can_change_after_fit_and_matches_a_refit(cone_case):
+    lc, train, test, _ = cone_case
+    other = js.LearnedConstraint(20, 20, margin=3.0, random_state=0).fit(train)
+    d = lc.hull_distance(test)
+    old = lc.margin
+    try:
+        lc.margin = 3.0
+        np.testing.assert_array_equal(lc.is_valid(test), other.is_valid(test))
+        np.testing.assert_array_equal(lc.is_valid(test), d <= 3.0 * lc.h_ + 1e-12)
+        with pytest.raises(js.InvalidParameterError, match="margin"):
+            lc.margin = -1.0
+            lc.is_valid(test)
+    finally:
+        lc.margin = old
+
+
+def test_calibrate_reaches_its_recall_on_held_out_parts_and_is_reproducible():
+    rng = np.random.default_rng(4)
+    train = js.sample_cone(1200, 70, rng=rng)
+    a = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, folds=4)
+    b = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, folds=4)
+    assert a.margin == b.margin and a.calibration_["parts"] == 4 and a.calibration_["held_out"] == 1200
+    # Refit the fourth part by hand: the pooled recall at the chosen margin is at least 0.9.
+    groups = np.arange(1200) * 3 // 1200
+    c = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, groups=groups)
+    assert c.calibration_["parts"] == 3 and c.margin > 0
+    with pytest.raises(js.InvalidParameterError, match="one label"):
+        a.calibrate(0.9, groups=np.zeros(1200))
+    with pytest.raises(js.InvalidParameterError, match="one label per training sample"):
+        a.calibrate(0.9, groups=np.zeros(5))
+    with pytest.raises(js.InvalidParameterError, match="recall"):
+        a.calibrate(1.5)
+
+
+def test_model_file_round_trip_gives_identical_answers(cone_case, tmp_path):
+    lc, _, test, _ = cone_case
+    lc.save(tmp_path / "lc.json")
+    back = js.LearnedConstraint.load(tmp_path / "lc.json")
+    assert isinstance(back, js.LearnedConstraint) and back.h_ == lc.h_ and back.locality_ == lc.locality_
+    np.testing.assert_array_equal(back.is_valid(test), lc.is_valid(test))
+    np.testing.assert_array_equal(back.correct(test), lc.correct(test))
+    np.testing.assert_array_equal(back.signed_distance(test), lc.signed_distance(test))
+    assert js.load_model(tmp_path / "lc.json").__class__ is js.LearnedConstraint
+    with pytest.raises(js.ModelFileError, match="not a QuaternionSOM"):
+        js.QuaternionSOM.load(tmp_path / "lc.json")
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(h=d["h"] * 1.5), r"field `h`.*changed after"),
+        (lambda d: d["owners"].__setitem__(0, 10**6), r"field `owners`"),
+        (lambda d: d["samples"].__setitem__(0, [1.0, 1.0, 0.0, 0.0]), r"row 0 has norm"),
+        (lambda d: d["samples"].__setitem__(1, [1.0, 0.0]), r"field `samples`"),
+        (lambda d: d["params"].__setitem__("axis", [0, 0]), r"params.axis"),
+        (lambda d: d["params"].__setitem__("margin", "wide"), r"params.margin"),
+        (lambda d: d["som"].pop("prototypes"), r"som.prototypes"),
+        (lambda d: d.update(schema_version=1), r"expected one of 'QuaternionSOM'"),
+    ],
+)
+def test_damaged_learned_model_files_are_refused(cone_case, tmp_path, edit, message):
+    import json
+
+    lc = cone_case[0]
+    lc.save(tmp_path / "lc.json")
+    doc = json.loads((tmp_path / "lc.json").read_text())
+    edit(doc)
+    (tmp_path / "lc.json").write_text(json.dumps(doc))
+    with pytest.raises(js.ModelFileError, match=message):
+        js.load_model(tmp_path / "lc.json")

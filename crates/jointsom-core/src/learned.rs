@@ -17,6 +17,16 @@
 //! nearest point of the (margin-inflated) local hull, repeated with the new
 //! neighbourhood until valid. Valid queries come back bit for bit.
 //!
+//! Locality: a hull only counts samples that are near the query, within
+//! `nearest + locality` where `nearest` is the angle to the nearest
+//! candidate and `locality` the 95th percentile of the training samples'
+//! angle to their own `k`-th nearest neighbour (the data's local scale).
+//! Without it, a query far from the data could see distant samples on all
+//! sides (an arc of limb directions around it, or samples near 180 degrees
+//! away, where rotation vectors wrap) and find itself inside their hull.
+//! For the same reason the hull distance is never taken below
+//! `nearest - locality`.
+//!
 //! The test works in 3-D tangent space, so it serves both swing-only data
 //! (samples on a 2-D sheet, whose hull is flat: a query off the sheet, with
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
@@ -106,6 +116,9 @@ pub struct LearnedConstraint {
     /// neighbours (by more than `INSIDE * h`). The inner distance is
     /// measured to these.
     boundary: Vec<Quat>,
+    /// 95th percentile of each sample's angle to its `k`-th nearest
+    /// neighbour: how far a hull's samples may lie beyond the nearest one.
+    locality: f64,
 }
 
 impl LearnedConstraint {
@@ -130,21 +143,35 @@ impl LearnedConstraint {
             }
             owned[o].push(i as u32);
         }
-        let mut c = LearnedConstraint { som, samples, owned, params, h: 0.0, boundary: Vec::new() };
-        // h: median angle from each sample to its nearest other sample.
-        let mut nn: Vec<f64> = (0..c.samples.len())
+        let mut c = LearnedConstraint { som, samples, owned, params, h: 0.0, boundary: Vec::new(), locality: f64::INFINITY };
+        // h: median angle from each sample to its nearest other sample;
+        // locality: 95th percentile of the angle to the k-th nearest.
+        let k = c.params.k;
+        let (mut nn, mut kth): (Vec<f64>, Vec<f64>) = (0..c.samples.len())
             .map(|i| {
                 let x = c.samples[i];
-                c.candidates(x)
+                let mut d: Vec<f64> = c
+                    .candidates(x)
                     .into_iter()
                     .filter(|&j| j as usize != i)
                     .map(|j| x.angle_to(c.samples[j as usize]))
-                    .fold(f64::INFINITY, f64::min)
+                    .collect();
+                if d.is_empty() {
+                    return (f64::INFINITY, f64::INFINITY);
+                }
+                let kk = k.min(d.len()) - 1;
+                d.select_nth_unstable_by(kk, f64::total_cmp);
+                let kd = d[kk];
+                let first = d[..=kk].iter().copied().fold(f64::INFINITY, f64::min);
+                (first, kd)
             })
-            .filter(|d| d.is_finite())
-            .collect();
+            .unzip();
+        nn.retain(|d| d.is_finite());
+        kth.retain(|d| d.is_finite());
         nn.sort_by(f64::total_cmp);
+        kth.sort_by(f64::total_cmp);
         c.h = if nn.is_empty() { 0.0 } else { nn[nn.len() / 2] };
+        c.locality = if kth.is_empty() { f64::INFINITY } else { kth[(kth.len() * 95 / 100).min(kth.len() - 1)] };
         c.boundary = (0..c.samples.len())
             .filter(|&i| {
                 let x = c.samples[i];
@@ -160,9 +187,27 @@ impl LearnedConstraint {
         self.params
     }
 
+    /// Changes the margin (units of `h`) without refitting: the index, the
+    /// samples and `h` do not depend on it.
+    ///
+    /// # Errors
+    /// A margin that is negative or not finite.
+    pub fn set_margin(&mut self, margin: f64) -> Result<()> {
+        LearnedParams { margin, ..self.params }.check()?;
+        self.params.margin = margin;
+        Ok(())
+    }
+
     /// The median nearest-neighbour angle of the samples, radians.
     pub fn h(&self) -> f64 {
         self.h
+    }
+
+    /// How far beyond its nearest sample a query's hull may reach
+    /// (radians): the 95th percentile of the samples' `k`-th
+    /// nearest-neighbour angle.
+    pub fn locality(&self) -> f64 {
+        self.locality
     }
 
     pub fn som(&self) -> &Som {
@@ -207,12 +252,27 @@ impl LearnedConstraint {
             return Vec::new();
         }
         cand.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        cand[..k].iter().map(|&(_, j)| tangent(q, self.samples[j as usize])).collect()
+        let near = &cand[..k];
+        // Angles from |dot| (the keys are -|dot|), kept within locality of the nearest.
+        let angle = |key: f64| 2.0 * (-key).min(1.0).acos();
+        let nearest = near.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+        let limit = angle(nearest) + self.locality;
+        near.iter()
+            .filter(|c| angle(c.0) <= limit)
+            .map(|&(_, j)| tangent(q, self.samples[j as usize]))
+            .collect()
     }
 
     /// The tangent-space offset from `q` to its local hull (zero inside).
+    /// It is at least `nearest - locality` long (then pointing at the
+    /// nearest sample): a query farther than the data's local scale from
+    /// every sample is outside, whatever the hull of distant samples says.
     fn hull_offset(&self, q: Quat) -> Option<Vec3> {
-        min_norm_point(&self.local_tangents(q)).map(|(x, _)| x)
+        let t = self.local_tangents(q);
+        let (p, _) = min_norm_point(&t)?;
+        let near = t.iter().copied().min_by(|a, b| a.norm().total_cmp(&b.norm()))?;
+        let floor = near.norm() - self.locality;
+        Some(if floor > p.norm() { near.scale(floor / near.norm()) } else { p })
     }
 
     fn margin_h(&self) -> f64 {

@@ -528,7 +528,7 @@ impl PySom {
 }
 
 /// The learned constraint (local tangent-space hulls, the map as index).
-#[pyclass(module = "jointsom._core", frozen)]
+#[pyclass(module = "jointsom._core")]
 struct Learned {
     inner: LearnedConstraint,
 }
@@ -559,6 +559,27 @@ impl Learned {
     #[getter]
     fn h(&self) -> f64 {
         self.inner.h()
+    }
+
+    /// How far beyond its nearest sample a hull may reach (radians).
+    #[getter]
+    fn locality(&self) -> f64 {
+        self.inner.locality()
+    }
+
+    /// The margin in units of `h`.
+    #[getter]
+    fn margin(&self) -> f64 {
+        self.inner.params().margin
+    }
+
+    fn set_margin(&mut self, margin: f64) -> PyResult<()> {
+        self.inner.set_margin(margin).map_err(to_py)
+    }
+
+    /// The samples marked as lying on the learned boundary, (n, 4) scalar-last.
+    fn boundary_samples<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        quat_array(py, self.inner.boundary_samples().to_vec())
     }
 
     fn hull_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {

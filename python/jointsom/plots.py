@@ -232,6 +232,10 @@ def model_plot(path, model, *, title="learned region", twists=24, grid=91):
     _save(fig, path, plt)
 
 
+_METHOD_COLOURS = {"learned": "tab:red", "analytic": "tab:blue", "nearest sample": "tab:orange", "tangent": "tab:green",
+                   "paper": "tab:purple", "one-class SVM": "tab:brown"}
+
+
 def motion_curves_plot(path, result):
     """Held-out recall against random-orientation volume, one panel per
     dataset, one curve per method (from :func:`jointsom.motion_eval.evaluate_motion`)."""
@@ -241,11 +245,10 @@ def motion_curves_plot(path, result):
     for ax, ds in zip(axes[0], sets):
         for name, m in ds["methods"].items():
             c = m["curve"]
-            style = dict(lw=2.0, c="tab:red") if name == "learned" else dict(lw=1.0)
-            ax.plot(np.maximum(c["volume"], 1e-6), c["recall"], label=name, **style)
+            colour = _METHOD_COLOURS.get(name, "0.5")
+            ax.plot(np.maximum(c["volume"], 1e-6), c["recall"], label=name, c=colour, lw=2.2 if name == "learned" else 1.0)
             if m.get("fitted") is not None:
-                ax.plot(max(m["fitted"]["volume"], 1e-6), m["fitted"]["recall"], "o", ms=4,
-                        c=style.get("c", ax.lines[-1].get_color()))
+                ax.plot(max(m["fitted"]["volume"], 1e-6), m["fitted"]["recall"], "o", ms=4, c=colour)
         ax.axhline(0.95, c="0.7", lw=0.6, ls="--")
         ax.set_xscale("log")
         ax.set_xlim(1e-4, 1.0)

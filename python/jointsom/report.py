@@ -194,6 +194,17 @@ def _compare_results(out: Path) -> list[dict]:
     return found
 
 
+def _motion_result(out: Path):
+    import json
+
+    p = out / "motion.json"
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and "datasets" in doc else None
+
+
 def build_report(out, rows=None, *, meta=None) -> dict:
     """Figures, ``report.md`` and ``report.html`` in folder ``out`` from
     ``out/results.csv`` (or the given typed ``rows``). Returns the claims."""
@@ -249,6 +260,11 @@ def build_report(out, rows=None, *, meta=None) -> dict:
             if (out / f"compare-{c['region']}.png").exists():
                 md += ["", f"![compare-{c['region']}](compare-{c['region']}.png)"]
             md += [""]
+    motion = _motion_result(out)
+    if motion is not None:
+        from .motion_eval import motion_markdown
+
+        md += motion_markdown(motion)
     text_md = "\n".join(md) + "\n"
 
     def img(p):
@@ -281,6 +297,14 @@ def build_report(out, rows=None, *, meta=None) -> dict:
             h += ["</table>"]
             if (out / f"compare-{c['region']}.png").exists():
                 h += [img(f"compare-{c['region']}")]
+    if motion is not None:
+        from .motion_eval import motion_markdown
+
+        h += ["<h2>Recorded motion: held-out recall against volume</h2>",
+              "<pre>" + html.escape("\n".join(motion_markdown(motion)[2:-4])) + "</pre>"]
+        for p in ("motion-curves", "motion-sparse"):
+            if (out / f"{p}.png").exists():
+                h += [img(p)]
     h += ["</body></html>"]
     with atomic_write(out / "report.md", "w", encoding="utf-8") as f:
         f.write(text_md)

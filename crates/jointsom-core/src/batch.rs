@@ -58,3 +58,36 @@ pub fn angle_between(a: &[Quat], b: &[Quat]) -> Vec<f64> {
 pub fn swing_twist(q: &[Quat], axis: Vec3) -> (Vec<Quat>, Vec<Quat>) {
     map(q, |q| q.swing_twist(axis)).into_iter().unzip()
 }
+
+/// What [`scan`] found in a set of quaternions: the first row with a NaN
+/// or infinite component, the first all-zero row, and how many rows may be
+/// non-unit (`|norm - 1|` above `unit_tol`, counted slightly generously so
+/// that a caller re-checking with its own rounding never misses one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Scan {
+    pub first_non_finite: Option<usize>,
+    pub first_zero: Option<usize>,
+    pub maybe_non_unit: usize,
+}
+
+impl Scan {
+    /// Every row finite, non-zero and unit.
+    pub fn clean(&self) -> bool {
+        self.first_non_finite.is_none() && self.first_zero.is_none() && self.maybe_non_unit == 0
+    }
+}
+
+/// Checks every row in one parallel pass (the input validation of the
+/// Python layer, so that clean batches are not copied or re-read).
+pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
+    let tol = unit_tol * (1.0 - 1e-9);
+    let first = |f: &(dyn Fn(&Quat) -> bool + Sync)| q.par_iter().with_min_len(MIN_CHUNK).position_first(f);
+    let non_finite = first(&|r: &Quat| !r.is_finite());
+    let zero = first(&|r: &Quat| r.x == 0.0 && r.y == 0.0 && r.z == 0.0 && r.w == 0.0);
+    let maybe_non_unit = q
+        .par_iter()
+        .with_min_len(MIN_CHUNK)
+        .filter(|r| !((r.x * r.x + r.y * r.y + r.z * r.z + r.w * r.w).sqrt() - 1.0).abs().le(&tol))
+        .count();
+    Scan { first_non_finite: non_finite, first_zero: zero, maybe_non_unit }
+}

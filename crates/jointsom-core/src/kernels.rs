@@ -1103,6 +1103,196 @@ unsafe fn merge_two_avx512(
     }
 }
 
+/// The squared norms of the weights rounded to f32 (`fl32(x^2 + y^2 + z^2
+/// + w^2)`, the sum in f64), for [`winner_dot_screened`]; padding (any
+/// non-finite node) gets +inf.
+pub fn norms32(w: Weights<'_>) -> Vec<f32> {
+    (0..w.x.len())
+        .map(|i| {
+            let n = w.x[i] * w.x[i] + w.y[i] * w.y[i] + w.z[i] * w.z[i] + w.w[i] * w.w[i];
+            if n.is_finite() {
+                n as f32
+            } else {
+                f32::INFINITY
+            }
+        })
+        .collect()
+}
+
+/// The winner of `q` (or, with `nearest`, of whichever of `q` and `-q` is
+/// nearer; ties keep `q`) as `(index, exact f64 distance, flipped)`, bit
+/// for bit what [`argmin_sq_dist`] gives for `q` and then for `-q`, in
+/// **one** screening pass.
+///
+/// The screen uses `|w|^2 + |q|^2 - 2 w.q` (with `|w.q|` for `nearest`,
+/// which is the smaller of both signs' distances) in f32 instead of the
+/// sum of squared differences: four fused multiply-adds per node instead
+/// of eight operations per sign. Error bound, as in [`screen_slack`] (`u =
+/// 2^-24`, `M` bounding every component): `norms` are within `4uM^2`,
+/// `fl32(|q|^2)` within `4uM^2`, the rounded inputs change each product
+/// by at most `(2u + u^2) M^2` and the fused chain rounds three times on
+/// partial sums of at most `4M^2` (so `2 w.q` is within `2 * 24 uM^2`),
+/// the addition `|w|^2 + |q|^2` rounds by at most `8uM^2` and the last
+/// fused step by `16uM^2`: in all `80 uM^2 + O(u^2 M^2)`, so the slack `T =
+/// 2048 uM^2` of [`screen_slack`] still exceeds twice the error more than
+/// twelvefold. Values below 0 are raised to 0 (the exact distance is never
+/// negative, so this only shrinks the error) and NaN (padding) stays NaN,
+/// above every key. Candidates are measured exactly for both signs and
+/// chosen as the two separate searches would.
+///
+/// Falls back to two [`argmin_sq_dist_screened`] calls where the screen
+/// cannot be trusted or this kernel has no such code (`kernel` other than
+/// [`Kernel::Avx512F32`]).
+///
+/// # Panics
+/// If the arrays differ in length.
+pub fn winner_dot_screened(
+    kernel: Kernel,
+    w: Weights<'_>,
+    s: Weights32<'_>,
+    norms: &[f32],
+    q: [f64; 4],
+    nearest: bool,
+) -> (usize, f64, bool) {
+    let n = w.x.len();
+    assert!(norms.len() == n && s.x.len() == n, "norms or f32 weights differ in length from the weights");
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx512F32 {
+        if let Some(slack) = screen_slack(s.max_abs, q) {
+            // SAFETY: `Kernel::Avx512F32` is only built when AVX-512F was
+            // detected; lengths checked above.
+            if let Some(r) = unsafe { avx512_dot(&w, &s, norms, q, slack, nearest) } {
+                return r;
+            }
+        }
+    }
+    let (i, d) = argmin_sq_dist_screened(kernel, w, Some(s), q);
+    if !nearest {
+        return (i, d, false);
+    }
+    let (j, e) = argmin_sq_dist_screened(kernel, w, Some(s), [-q[0], -q[1], -q[2], -q[3]]);
+    if e < d {
+        (j, e, true)
+    } else {
+        (i, d, false)
+    }
+}
+
+/// The body of [`winner_dot_screened`] on AVX-512: `None` when the map is
+/// too large for the keys or every key is infinite/NaN (the caller then
+/// searches without the screen).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn avx512_dot(
+    w: &Weights<'_>,
+    s: &Weights32<'_>,
+    norms: &[f32],
+    q: [f64; 4],
+    slack: f64,
+    nearest: bool,
+) -> Option<(usize, f64, bool)> {
+    use std::arch::x86_64::*;
+    let n = w.x.len();
+    let body = n - n % 16;
+    if body == 0 {
+        return None;
+    }
+    let bits = key_bits(body);
+    if bits > KEY_BITS_MAX {
+        return None;
+    }
+    let mask = (1u32 << bits) - 1;
+    let t32 = slack32(slack);
+    let q32 = [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32];
+    let qq = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) as f32;
+    let (qx, qy, qz, qw) = (_mm512_set1_ps(q32[0]), _mm512_set1_ps(q32[1]), _mm512_set1_ps(q32[2]), _mm512_set1_ps(q32[3]));
+    let qqv = _mm512_set1_ps(qq);
+    let minus2 = _mm512_set1_ps(-2.0);
+    let zero = _mm512_setzero_ps();
+    let abs_mask = _mm512_set1_epi32(0x7FFF_FFFF);
+    let keep = _mm512_set1_epi32(!mask as i32);
+    let key = |o: usize, idx: __m512i| {
+        // SAFETY: callers keep o + 16 <= body <= n = every array's length.
+        let dot = _mm512_fmadd_ps(
+            _mm512_loadu_ps(s.x.as_ptr().add(o)),
+            qx,
+            _mm512_fmadd_ps(
+                _mm512_loadu_ps(s.y.as_ptr().add(o)),
+                qy,
+                _mm512_fmadd_ps(_mm512_loadu_ps(s.z.as_ptr().add(o)), qz, _mm512_mul_ps(_mm512_loadu_ps(s.w.as_ptr().add(o)), qw)),
+            ),
+        );
+        let dot = if nearest { _mm512_castsi512_ps(_mm512_and_si512(_mm512_castps_si512(dot), abs_mask)) } else { dot };
+        let nq = _mm512_add_ps(_mm512_loadu_ps(norms.as_ptr().add(o)), qqv);
+        // max(0, v): NaN (padding) stays NaN, negatives become +0.
+        let v = _mm512_max_ps(zero, _mm512_fmadd_ps(minus2, dot, nq));
+        _mm512_ternarylogic_epi32::<0xEA>(_mm512_castps_si512(v), keep, idx)
+    };
+    let iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let step = _mm512_set1_epi32(16);
+    let mut idx = iota;
+    let mut m1 = _mm512_set1_epi32(-1);
+    let mut m2 = m1;
+    let mut scratch = MaybeUninit::<KeyScratch>::uninit();
+    let sp = scratch.as_mut_ptr().cast::<u32>();
+    let keep_keys = body <= SCRATCH_KEYS;
+    let mut o = 0;
+    while o < body {
+        let k = key(o, idx);
+        if keep_keys {
+            _mm512_store_si512(sp.add(o).cast(), k);
+        }
+        m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+        m1 = _mm512_min_epu32(m1, k);
+        idx = _mm512_add_epi32(idx, step);
+        o += 16;
+    }
+    let k_min = _mm512_reduce_min_epu32(m1);
+    let tk = key_threshold(k_min, bits, t32)?;
+    let tkv = _mm512_set1_epi32(tk as i32);
+    let neg = [-q[0], -q[1], -q[2], -q[3]];
+    // Best (distance, index) per sign over the candidates, in index order.
+    let mut best_p = (0usize, f64::INFINITY);
+    let mut best_n = (0usize, f64::INFINITY);
+    let mut visit = |i: usize| {
+        let d = exact_at(w, q, i);
+        if d < best_p.1 {
+            best_p = (i, d);
+        }
+        if nearest {
+            let e = exact_at(w, neg, i);
+            if e < best_n.1 {
+                best_n = (i, e);
+            }
+        }
+    };
+    if _mm512_cmple_epu32_mask(m2, tkv) == 0 && _mm512_cmple_epu32_mask(m1, tkv).count_ones() == 1 {
+        visit((k_min & mask) as usize);
+    } else {
+        let mut idx = iota;
+        let mut o = 0;
+        while o < body {
+            let k = if keep_keys { _mm512_load_si512(sp.add(o).cast()) } else { key(o, idx) };
+            let mut c = _mm512_cmple_epu32_mask(k, tkv) as u32;
+            while c != 0 {
+                visit(o + c.trailing_zeros() as usize);
+                c &= c - 1;
+            }
+            idx = _mm512_add_epi32(idx, step);
+            o += 16;
+        }
+    }
+    // The unscreened tail (fewer than 16 nodes, higher indices) exactly.
+    best_p = scalar(*w, q, body, best_p);
+    if nearest {
+        best_n = scalar(*w, neg, body, best_n);
+        if best_n.1 < best_p.1 {
+            return Some((best_n.0, best_n.1, true));
+        }
+    }
+    Some((best_p.0, best_p.1, false))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -356,6 +356,10 @@ pub struct Som {
     /// An upper bound on `|component|` of every real node's weights: exact
     /// at construction, raised (never lowered) as nodes move.
     max_abs: f64,
+    /// f32 squared norms for the one-pass query screen
+    /// ([`crate::kernels::winner_dot_screened`]), computed on first use and
+    /// dropped whenever a node moves.
+    norms: std::sync::OnceLock<Vec<f32>>,
 }
 
 /// Equal lattice, kernel and weights; the f32 copies and `max_abs` are
@@ -411,6 +415,7 @@ impl Som {
             wz,
             ww,
             max_abs,
+            norms: std::sync::OnceLock::new(),
         })
     }
 
@@ -465,6 +470,20 @@ impl Som {
     /// The winner of `q` under `mode`.
     #[inline]
     pub fn winner(&self, q: Quat, mode: SignMode) -> Winner {
+        if self.kernel == Kernel::Avx512F32 {
+            let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
+            let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
+            let norms = self.norms.get_or_init(|| crate::kernels::norms32(w));
+            let (i, d, flipped) =
+                crate::kernels::winner_dot_screened(self.kernel, w, s, norms, q.to_array(), mode == SignMode::Nearest);
+            return Winner { index: i as u32, dist2: d, flipped };
+        }
+        self.winner_two_pass(q, mode)
+    }
+
+    /// [`Som::winner`] by one search per sign (the reference the one-pass
+    /// screen is tested against).
+    pub fn winner_two_pass(&self, q: Quat, mode: SignMode) -> Winner {
         let (i, d) = self.winner_strict(q);
         if mode == SignMode::Strict {
             return Winner { index: i as u32, dist2: d, flipped: false };
@@ -568,6 +587,9 @@ impl Som {
     /// Returns the winner.
     #[inline]
     fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
+        if self.norms.get().is_some() {
+            self.norms = std::sync::OnceLock::new();
+        }
         let (win, _) = self.winner_strict(x);
         // Keep `max_abs` a bound for the f32 screen without looking at the
         // moved weights: for `lr` in [0, 1] each new component is the convex

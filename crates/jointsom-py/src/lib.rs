@@ -127,6 +127,16 @@ fn quat_conjugate<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResu
     Ok(quat_array(py, r))
 }
 
+/// One parallel pass over `q`: `(first non-finite row or -1, first zero
+/// row or -1, rows that may be non-unit)`.
+#[pyfunction]
+fn quat_scan(py: Python<'_>, q: PyReadonlyArray2<'_, f64>, unit_tol: f64) -> PyResult<(i64, i64, usize)> {
+    let q = quats(&q, "q")?;
+    let s = py.detach(|| batch::scan(q, unit_tol));
+    let idx = |o: Option<usize>| o.map_or(-1, |i| i as i64);
+    Ok((idx(s.first_non_finite), idx(s.first_zero), s.maybe_non_unit))
+}
+
 /// Unit quaternions along each row; zero-norm or non-finite rows raise.
 #[pyfunction]
 fn quat_normalize<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -622,6 +632,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quat_multiply, m)?)?;
     m.add_function(wrap_pyfunction!(quat_conjugate, m)?)?;
     m.add_function(wrap_pyfunction!(quat_normalize, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_scan, m)?)?;
     m.add_function(wrap_pyfunction!(quat_canonical, m)?)?;
     m.add_function(wrap_pyfunction!(quat_rotate, m)?)?;
     m.add_function(wrap_pyfunction!(quat_angle_between, m)?)?;

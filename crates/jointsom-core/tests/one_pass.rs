@@ -1,0 +1,95 @@
+//! The one-pass query screen (`Som::winner` on AVX-512) against one exact
+//! search per sign (`Som::winner_two_pass`): bit-identical index, distance
+//! and sign on random, trained, tied, scaled and sign-symmetric maps.
+
+use jointsom_core::kernels::Kernel;
+use jointsom_core::quat::Quat;
+use jointsom_core::som::{train, Lattice, SignMode, Som, SomParams};
+use jointsom_core::synthetic::spiral_cap;
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+fn rand_quat(rng: &mut Pcg64Mcg, scale: f64) -> Quat {
+    Quat::from_xyzw(
+        rng.random_range(-1.0..1.0) * scale,
+        rng.random_range(-1.0..1.0) * scale,
+        rng.random_range(-1.0..1.0) * scale,
+        rng.random_range(-1.0..1.0) * scale,
+    )
+}
+
+fn check(som: &Som, queries: &[Quat]) {
+    for &q in queries {
+        for mode in [SignMode::Strict, SignMode::Nearest] {
+            let a = som.winner(q, mode);
+            let b = som.winner_two_pass(q, mode);
+            assert_eq!(
+                (a.index, a.dist2.to_bits(), a.flipped),
+                (b.index, b.dist2.to_bits(), b.flipped),
+                "query {q:?} mode {mode:?}"
+            );
+        }
+    }
+}
+
+fn queries(rng: &mut Pcg64Mcg, protos: &[Quat]) -> Vec<Quat> {
+    let mut qs: Vec<Quat> = (0..3000).map(|_| rand_quat(rng, 1.0)).collect();
+    // Exactly on prototypes, on their negatives, halfway between two.
+    for (i, &p) in protos.iter().enumerate().take(200) {
+        qs.push(p);
+        qs.push(-p);
+        let o = protos[(i * 7 + 3) % protos.len()];
+        qs.push(Quat::from_xyzw((p.x + o.x) / 2.0, (p.y + o.y) / 2.0, (p.z + o.z) / 2.0, (p.w + o.w) / 2.0));
+    }
+    qs.push(Quat::from_xyzw(0.0, 0.0, 0.0, 1.0));
+    qs.push(Quat::from_xyzw(0.0, 0.0, 0.0, 0.0));
+    qs.push(Quat::from_xyzw(1e-30, 0.0, 0.0, 0.0));
+    qs
+}
+
+fn maps() -> Vec<Som> {
+    let mut rng = Pcg64Mcg::seed_from_u64(11);
+    let mut out = Vec::new();
+    for (n, scale) in [(900, 1.0), (100, 0.1), (37, 1.0), (16, 3.0), (1000, 1e-6), (256, 1e6)] {
+        let protos: Vec<Quat> = (0..n).map(|_| rand_quat(&mut rng, scale)).collect();
+        let side = (n as f64).sqrt() as usize;
+        let lattice = if side * side == n { Lattice::grid(side, side) } else { Lattice::grid(1, n) };
+        out.push(Som::from_prototypes(lattice, &protos).unwrap());
+    }
+    // Ties: every prototype twice, and each with its negative (sign ties).
+    let base: Vec<Quat> = (0..50).map(|_| rand_quat(&mut rng, 1.0)).collect();
+    let dup: Vec<Quat> = base.iter().flat_map(|&p| [p, p]).collect();
+    out.push(Som::from_prototypes(Lattice::grid(10, 10), &dup).unwrap());
+    let sym: Vec<Quat> = base.iter().flat_map(|&p| [p, -p]).collect();
+    out.push(Som::from_prototypes(Lattice::grid(10, 10), &sym).unwrap());
+    // A trained map (the paper's headline set-up, fewer patterns).
+    let data = spiral_cap(1500, 90f64.to_radians());
+    let (fitted, _) = train(&SomParams { max_epochs: 300, ..SomParams::default() }, &data, 3, &mut |_| true).unwrap();
+    out.push(fitted);
+    out
+}
+
+#[test]
+fn one_pass_equals_two_searches_on_every_map() {
+    let mut rng = Pcg64Mcg::seed_from_u64(5);
+    for som in maps() {
+        let qs = queries(&mut rng, &som.prototypes());
+        check(&som, &qs);
+    }
+}
+
+#[test]
+fn every_kernel_gives_the_same_winners() {
+    let mut rng = Pcg64Mcg::seed_from_u64(6);
+    for mut som in maps() {
+        let qs = queries(&mut rng, &som.prototypes());
+        let want: Vec<_> = qs.iter().map(|&q| som.winner(q, SignMode::Nearest)).collect();
+        for k in Kernel::available() {
+            som.set_kernel(k).unwrap();
+            for (q, w) in qs.iter().zip(&want) {
+                let got = som.winner(*q, SignMode::Nearest);
+                assert_eq!((got.index, got.dist2.to_bits(), got.flipped), (w.index, w.dist2.to_bits(), w.flipped));
+            }
+        }
+    }
+}

@@ -81,13 +81,28 @@ impl Scan {
 /// Python layer, so that clean batches are not copied or re-read).
 pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
     let tol = unit_tol * (1.0 - 1e-9);
-    let first = |f: &(dyn Fn(&Quat) -> bool + Sync)| q.par_iter().with_min_len(MIN_CHUNK).position_first(f);
-    let non_finite = first(&|r: &Quat| !r.is_finite());
-    let zero = first(&|r: &Quat| r.x == 0.0 && r.y == 0.0 && r.z == 0.0 && r.w == 0.0);
-    let maybe_non_unit = q
+    let min_opt = |a: Option<usize>, b: Option<usize>| match (a, b) {
+        (Some(x), Some(y)) => Some(x.min(y)),
+        (x, None) => x,
+        (None, y) => y,
+    };
+    let (non_finite, zero, maybe_non_unit) = q
         .par_iter()
+        .enumerate()
         .with_min_len(MIN_CHUNK)
-        .filter(|r| !((r.x * r.x + r.y * r.y + r.z * r.z + r.w * r.w).sqrt() - 1.0).abs().le(&tol))
-        .count();
+        .fold(
+            || (None, None, 0usize),
+            |(nf, z, c), (i, r)| {
+                let n2 = r.x * r.x + r.y * r.y + r.z * r.z + r.w * r.w;
+                let bad = !r.is_finite();
+                let zero = r.x == 0.0 && r.y == 0.0 && r.z == 0.0 && r.w == 0.0;
+                (
+                    if bad && nf.is_none() { Some(i) } else { nf },
+                    if zero && z.is_none() { Some(i) } else { z },
+                    c + usize::from(!(n2.sqrt() - 1.0).abs().le(&tol)),
+                )
+            },
+        )
+        .reduce(|| (None, None, 0), |a, b| (min_opt(a.0, b.0), min_opt(a.1, b.1), a.2 + b.2));
     Scan { first_non_finite: non_finite, first_zero: zero, maybe_non_unit }
 }

@@ -14,6 +14,7 @@ pub mod batch;
 pub mod constraint;
 pub mod error;
 pub mod hull;
+pub mod index;
 pub mod kernels;
 pub mod learned;
 pub mod quat;

@@ -360,6 +360,9 @@ pub struct Som {
     /// ([`crate::kernels::winner_dot_screened`]), computed on first use and
     /// dropped whenever a node moves.
     norms: std::sync::OnceLock<Vec<f32>>,
+    /// The exact tile index of [`crate::index`], likewise.
+    tiles: std::sync::OnceLock<Option<crate::index::TileIndex>>,
+    use_tiles: bool,
 }
 
 /// Equal lattice, kernel and weights; the f32 copies and `max_abs` are
@@ -416,6 +419,8 @@ impl Som {
             ww,
             max_abs,
             norms: std::sync::OnceLock::new(),
+            tiles: std::sync::OnceLock::new(),
+            use_tiles: true,
         })
     }
 
@@ -470,6 +475,26 @@ impl Som {
     /// The winner of `q` under `mode`.
     #[inline]
     pub fn winner(&self, q: Quat, mode: SignMode) -> Winner {
+        if self.use_tiles {
+            let tiles = self.tiles.get_or_init(|| {
+                let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
+                crate::index::TileIndex::build(self.lattice, w, self.n)
+            });
+            if let Some((i, d, flipped)) = tiles.as_ref().and_then(|t| t.winner(q.to_array(), mode == SignMode::Nearest)) {
+                return Winner { index: i as u32, dist2: d, flipped };
+            }
+        }
+        self.winner_screened(q, mode)
+    }
+
+    /// Queries use the tile index (default true; answers are the same).
+    pub fn set_use_tiles(&mut self, on: bool) {
+        self.use_tiles = on;
+    }
+
+    /// [`Som::winner`] without the tile index: the one-pass screen where
+    /// the kernel has one, else one search per sign.
+    pub fn winner_screened(&self, q: Quat, mode: SignMode) -> Winner {
         if self.kernel == Kernel::Avx512F32 {
             let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
             let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
@@ -503,6 +528,42 @@ impl Som {
         qs.par_iter()
             .with_min_len(512)
             .map(|&q| self.winner(q, mode))
+            .collect()
+    }
+
+    /// [`Som::winners`] written straight into three output columns (index,
+    /// squared distance, flipped), in parallel.
+    ///
+    /// # Panics
+    /// If an output's length differs from `qs`.
+    pub fn winners_into(&self, qs: &[Quat], mode: SignMode, index: &mut [u32], dist2: &mut [f64], flipped: &mut [bool]) {
+        assert!(index.len() == qs.len() && dist2.len() == qs.len() && flipped.len() == qs.len(), "output lengths");
+        const CHUNK: usize = 2048;
+        qs.par_chunks(CHUNK)
+            .zip(index.par_chunks_mut(CHUNK))
+            .zip(dist2.par_chunks_mut(CHUNK))
+            .zip(flipped.par_chunks_mut(CHUNK))
+            .for_each(|(((q, i), d), f)| {
+                for k in 0..q.len() {
+                    let w = self.winner(q[k], mode);
+                    (i[k], d[k], f[k]) = (w.index, w.dist2, w.flipped);
+                }
+            });
+    }
+
+    /// The paper's correction of each query: its winner's weights,
+    /// normalised (each prototype once), in parallel.
+    ///
+    /// # Errors
+    /// A winning prototype of zero norm.
+    pub fn correct_all(&self, qs: &[Quat], mode: SignMode) -> Result<Vec<Quat>> {
+        let unit: Vec<Result<Quat>> = (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect();
+        qs.par_iter()
+            .with_min_len(2048)
+            .map(|&q| {
+                let i = self.winner(q, mode).index as usize;
+                unit[i].clone().map_err(|e| crate::quat::with_index(e, i))
+            })
             .collect()
     }
 
@@ -587,8 +648,9 @@ impl Som {
     /// Returns the winner.
     #[inline]
     fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
-        if self.norms.get().is_some() {
+        if self.norms.get().is_some() || self.tiles.get().is_some() {
             self.norms = std::sync::OnceLock::new();
+            self.tiles = std::sync::OnceLock::new();
         }
         let (win, _) = self.winner_strict(x);
         // Keep `max_abs` a bound for the f32 screen without looking at the

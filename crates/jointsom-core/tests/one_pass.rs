@@ -66,6 +66,11 @@ fn maps() -> Vec<Som> {
     let data = spiral_cap(1500, 90f64.to_radians());
     let (fitted, _) = train(&SomParams { max_epochs: 300, ..SomParams::default() }, &data, 3, &mut |_| true).unwrap();
     out.push(fitted);
+    // Trained 3-D and large maps: the tile index answers most queries.
+    for lattice in [Lattice::cube(10, 10, 9), Lattice::grid(60, 60), Lattice::grid(12, 12)] {
+        let p = SomParams { lattice, max_epochs: 200, ..SomParams::default() };
+        out.push(train(&p, &data, 4, &mut |_| true).unwrap().0);
+    }
     out
 }
 
@@ -76,6 +81,31 @@ fn one_pass_equals_two_searches_on_every_map() {
         let qs = queries(&mut rng, &som.prototypes());
         check(&som, &qs);
     }
+}
+
+#[test]
+fn the_tile_index_answers_trained_maps_and_agrees() {
+    use jointsom_core::index::TileIndex;
+    use jointsom_core::kernels::Weights;
+    let data = spiral_cap(3000, 90f64.to_radians());
+    let (som, _) = train(&SomParams::default(), &data, 1, &mut |_| true).unwrap();
+    let p = som.prototypes();
+    let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
+        (p.iter().map(|q| q.x).collect(), p.iter().map(|q| q.y).collect(), p.iter().map(|q| q.z).collect(), p.iter().map(|q| q.w).collect());
+    let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &w }, som.len()).unwrap();
+    let mut rng = Pcg64Mcg::seed_from_u64(9);
+    let mut answered = 0;
+    for q in queries(&mut rng, &p) {
+        for nearest in [false, true] {
+            if let Some((i, d, f)) = ix.winner(q.to_array(), nearest) {
+                answered += 1;
+                let b = som.winner_two_pass(q, if nearest { SignMode::Nearest } else { SignMode::Strict });
+                assert_eq!((i as u32, d.to_bits(), f), (b.index, b.dist2.to_bits(), b.flipped));
+            }
+        }
+    }
+    // Most queries are answered by the index (not the fallback).
+    assert!(answered > 5000, "{answered}");
 }
 
 #[test]

@@ -506,10 +506,8 @@ impl PySom {
         strict: bool,
     ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>)> {
         let q = quats(&q, "q")?;
-        let w = py.detach(|| self.inner.winners(q, sign_mode(strict)));
-        let idx: Vec<u32> = w.iter().map(|w| w.index).collect();
-        let d: Vec<f64> = w.iter().map(|w| w.dist2).collect();
-        let f: Vec<bool> = w.iter().map(|w| w.flipped).collect();
+        let (mut idx, mut d, mut f) = (vec![0u32; q.len()], vec![0.0f64; q.len()], vec![false; q.len()]);
+        py.detach(|| self.inner.winners_into(q, sign_mode(strict), &mut idx, &mut d, &mut f));
         Ok((idx.into_pyarray(py), d.into_pyarray(py), f.into_pyarray(py)))
     }
 
@@ -517,12 +515,7 @@ impl PySom {
     fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;
         let s = &self.inner;
-        let r = py.detach(|| -> Result<Vec<Quat>, Error> {
-            let w = s.winners(q, sign_mode(strict));
-            w.iter()
-                .map(|w| s.prototype(w.index as usize).try_normalize().map_err(|e| jointsom_core::quat::with_index(e, w.index as usize)))
-                .collect()
-        });
+        let r = py.detach(|| s.correct_all(q, sign_mode(strict)));
         Ok(quat_array(py, r.map_err(to_py)?))
     }
 

@@ -1,0 +1,419 @@
+//! An exact spatial index for the winner search of a trained map.
+//!
+//! A trained map is topologically ordered: nodes that are neighbours on
+//! the lattice have nearby weights. [`TileIndex`] cuts the lattice into
+//! tiles (blocks of about `0.75 sqrt(side)` nodes per dimension) and keeps,
+//! per tile, a centre and a radius that bounds every member's distance from
+//! it. A query measures its distance `dc` to each centre; no member of a
+//! tile can be nearer than `dc - r`. The search measures the members of the
+//! nearest tile exactly, then only those tiles whose bound is within reach
+//! of the best distance so far: a handful instead of the whole map. Member
+//! distances use the scalar reference formula `((dx*dx + dy*dy) + dz*dz) +
+//! dw*dw` in f64 (vectorised lane by lane, no fused multiply-add) and ties
+//! go to the lowest node index, so answers are bit-identical to
+//! [`crate::kernels::argmin_sq_dist`].
+//!
+//! Pruning is conservative: a tile is skipped only if `dc > r + sqrt(B)`
+//! holds with relative and absolute margins of 1e-9 (f64 rounding of `dc`,
+//! `r` and the exact distances is below 1e-14 of `M^2`, `M` bounding every
+//! component), `B` being the best distance of either sign so far. When
+//! more than a third of the tiles stay in reach (an untrained, disordered
+//! map), [`TileIndex::winner`] returns `None` and the caller runs the
+//! full screened scan instead.
+
+use crate::kernels::Weights;
+use crate::som::Lattice;
+
+/// Lanes per block of the vectorised loops (tile centres and members are
+/// padded to whole blocks with +inf weights, which are never candidates).
+const LANES: usize = 8;
+/// Relative and absolute (in units of `M^2`) margins of the pruning test.
+const MARGIN: f64 = 1e-9;
+/// Largest (padded) tile count searched on the stack; larger indexes fall
+/// back to the full scan.
+const MAX_TILES: usize = 1024;
+
+/// Tiles of a lattice with centres and radii; see the module docs.
+#[derive(Clone, Debug)]
+pub struct TileIndex {
+    tiles: usize,
+    cx: Vec<f64>,
+    cy: Vec<f64>,
+    cz: Vec<f64>,
+    cw: Vec<f64>,
+    r: Vec<f64>,
+    /// The largest radius.
+    r_max: f64,
+    /// Offsets of each tile's (padded) run of members.
+    start: Vec<usize>,
+    mx: Vec<f64>,
+    my: Vec<f64>,
+    mz: Vec<f64>,
+    mw: Vec<f64>,
+    /// Node index of each member slot (`u32::MAX` for padding).
+    mi: Vec<u32>,
+    max_abs: f64,
+}
+
+fn side(n: usize) -> usize {
+    ((n as f64).sqrt() * 0.75).round().max(1.0) as usize
+}
+
+impl TileIndex {
+    /// The index of a map's `n` real nodes (`w` may be padded past `n`), or
+    /// `None` for maps too small to gain from one (under 128 nodes) or
+    /// with non-finite weights.
+    pub fn build(lattice: Lattice, w: Weights<'_>, n: usize) -> Option<TileIndex> {
+        if n < 128 || n != lattice.len() {
+            return None;
+        }
+        let (sr, sc, sl) = (side(lattice.rows), side(lattice.cols), side(lattice.layers));
+        let (tr, tc, tl) = (lattice.rows.div_ceil(sr), lattice.cols.div_ceil(sc), lattice.layers.div_ceil(sl));
+        let tiles = tr * tc * tl;
+        let mut groups: Vec<Vec<u32>> = vec![Vec::new(); tiles];
+        for i in 0..n {
+            let (r, c, l) = lattice.coords(i);
+            groups[((l / sl) * tr + r / sr) * tc + c / sc].push(i as u32);
+        }
+        groups.retain(|g| !g.is_empty());
+        let tiles = groups.len();
+        let padded = tiles.div_ceil(LANES) * LANES;
+        let mut ix = TileIndex {
+            tiles,
+            cx: vec![f64::INFINITY; padded],
+            cy: vec![f64::INFINITY; padded],
+            cz: vec![f64::INFINITY; padded],
+            cw: vec![f64::INFINITY; padded],
+            r: vec![0.0; padded],
+            r_max: 0.0,
+            start: Vec::with_capacity(tiles + 1),
+            mx: Vec::new(),
+            my: Vec::new(),
+            mz: Vec::new(),
+            mw: Vec::new(),
+            mi: Vec::new(),
+            max_abs: 0.0,
+        };
+        for (t, g) in groups.iter().enumerate() {
+            let k = g.len() as f64;
+            let mean = |c: &[f64]| g.iter().map(|&i| c[i as usize]).sum::<f64>() / k;
+            let (cx, cy, cz, cw) = (mean(w.x), mean(w.y), mean(w.z), mean(w.w));
+            let mut r: f64 = 0.0;
+            ix.start.push(ix.mx.len());
+            for &i in g {
+                let i = i as usize;
+                let p = [w.x[i], w.y[i], w.z[i], w.w[i]];
+                if p.iter().any(|v| !v.is_finite()) {
+                    return None;
+                }
+                ix.max_abs = p.iter().fold(ix.max_abs, |m, v| m.max(v.abs()));
+                let d = ((p[0] - cx).powi(2) + (p[1] - cy).powi(2) + (p[2] - cz).powi(2) + (p[3] - cw).powi(2)).sqrt();
+                r = r.max(d);
+                ix.mx.push(p[0]);
+                ix.my.push(p[1]);
+                ix.mz.push(p[2]);
+                ix.mw.push(p[3]);
+                ix.mi.push(i as u32);
+            }
+            while ix.mx.len() % LANES != 0 {
+                for v in [&mut ix.mx, &mut ix.my, &mut ix.mz, &mut ix.mw] {
+                    v.push(f64::INFINITY);
+                }
+                ix.mi.push(u32::MAX);
+            }
+            (ix.cx[t], ix.cy[t], ix.cz[t], ix.cw[t]) = (cx, cy, cz, cw);
+            ix.r[t] = r * (1.0 + MARGIN) + f64::MIN_POSITIVE;
+            ix.r_max = ix.r_max.max(ix.r[t]);
+        }
+        ix.start.push(ix.mx.len());
+        Some(ix)
+    }
+
+    /// Tiles in the index.
+    pub fn tiles(&self) -> usize {
+        self.tiles
+    }
+
+    /// `(index, exact distance, flipped)` as [`crate::kernels::winner_dot_screened`]
+    /// gives it, or `None` when the query reaches too many tiles (or is not
+    /// finite, or too large): then run the full search.
+    pub fn winner(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
+        if !q.iter().all(|v| v.is_finite() && v.abs() <= 1e150) || self.max_abs > 1e150 {
+            return None;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512F was just detected.
+            return unsafe { self.winner_avx512(q, nearest) };
+        }
+        self.winner_portable(q, nearest)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn winner_avx512(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
+        use std::arch::x86_64::*;
+        let padded = self.cx.len();
+        if padded > MAX_TILES {
+            return None;
+        }
+        let neg = [-q[0], -q[1], -q[2], -q[3]];
+        let mut bp = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        let mut bn = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        let (sp, sn) = (bp.as_mut_ptr().cast::<f64>(), bn.as_mut_ptr().cast::<f64>());
+        // Pass 1: squared centre distances (stored) and the nearest tile.
+        let dist8 = |o: usize, q: [f64; 4]| {
+            // SAFETY: o + 8 <= padded = every centre array's length.
+            let dx = _mm512_sub_pd(_mm512_loadu_pd(self.cx.as_ptr().add(o)), _mm512_set1_pd(q[0]));
+            let dy = _mm512_sub_pd(_mm512_loadu_pd(self.cy.as_ptr().add(o)), _mm512_set1_pd(q[1]));
+            let dz = _mm512_sub_pd(_mm512_loadu_pd(self.cz.as_ptr().add(o)), _mm512_set1_pd(q[2]));
+            let dw = _mm512_sub_pd(_mm512_loadu_pd(self.cw.as_ptr().add(o)), _mm512_set1_pd(q[3]));
+            _mm512_add_pd(
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
+                _mm512_mul_pd(dw, dw),
+            )
+        };
+        let nearest_tile = |q: [f64; 4], out: *mut f64| {
+            let mut m = _mm512_set1_pd(f64::INFINITY);
+            let mut o = 0;
+            while o < padded {
+                let d = dist8(o, q);
+                _mm512_storeu_pd(out.add(o), d);
+                m = _mm512_min_pd(m, d);
+                o += LANES;
+            }
+            let mn = _mm512_reduce_min_pd(m);
+            let mut o = 0;
+            while o < padded {
+                let k = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(_mm512_loadu_pd(out.add(o)), _mm512_set1_pd(mn));
+                if k != 0 {
+                    return (o + k.trailing_zeros() as usize, mn);
+                }
+                o += LANES;
+            }
+            (0, mn)
+        };
+        let mut best_p = (usize::MAX, f64::INFINITY);
+        let mut best_n = (usize::MAX, f64::INFINITY);
+        let (tp, dmin_p) = nearest_tile(q, sp);
+        let (tn, dmin_n) = if nearest { nearest_tile(neg, sn) } else { (usize::MAX, f64::INFINITY) };
+        let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
+        let reach_of = |b: f64| (b + MARGIN * m * m).sqrt() * (1.0 + MARGIN);
+        // The sign whose nearest centre is nearer first; the other sign is
+        // skipped when even its nearest centre is out of reach of every
+        // tile radius (no member can beat the bound).
+        let plus_first = dmin_p <= dmin_n;
+        let out_of_reach = |dmin: f64, b: f64| {
+            let lim = self.r_max + reach_of(b);
+            dmin > lim * lim * (1.0 + MARGIN)
+        };
+        let (mut use_p, mut use_n) = (true, nearest);
+        if plus_first {
+            self.visit_avx512(tp, q, &mut best_p);
+            if nearest {
+                use_n = !out_of_reach(dmin_n, best_p.1);
+                if use_n {
+                    self.visit_avx512(tn, neg, &mut best_n);
+                }
+            }
+        } else {
+            self.visit_avx512(tn, neg, &mut best_n);
+            use_p = !out_of_reach(dmin_p, best_n.1);
+            if use_p {
+                self.visit_avx512(tp, q, &mut best_p);
+            }
+        }
+        let reach = reach_of(best_p.1.min(best_n.1));
+        let reach_v = _mm512_set1_pd(reach);
+        let grow = _mm512_set1_pd(1.0 + MARGIN);
+        // Pass 2: tiles in reach (bit masks), counted before any is visited.
+        let in_reach = |o: usize, d: *const f64| {
+            let lim = _mm512_add_pd(_mm512_loadu_pd(self.r.as_ptr().add(o)), reach_v);
+            let lim2 = _mm512_mul_pd(_mm512_mul_pd(lim, lim), grow);
+            _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_loadu_pd(d.add(o)), lim2)
+        };
+        let limit = self.tiles.div_ceil(3) as u32 + 1 + u32::from(nearest);
+        let mut count = 0;
+        let mut o = 0;
+        while o < padded {
+            if use_p {
+                count += in_reach(o, sp).count_ones();
+            }
+            if use_n {
+                count += in_reach(o, sn).count_ones();
+            }
+            o += LANES;
+        }
+        if count > limit {
+            return None;
+        }
+        let mut o = 0;
+        while o < padded {
+            if use_p {
+                let mut k = in_reach(o, sp);
+                while k != 0 {
+                    let t = o + k.trailing_zeros() as usize;
+                    if t != tp {
+                        self.visit_avx512(t, q, &mut best_p);
+                    }
+                    k &= k - 1;
+                }
+            }
+            if use_n {
+                let mut k = in_reach(o, sn);
+                while k != 0 {
+                    let t = o + k.trailing_zeros() as usize;
+                    if t != tn {
+                        self.visit_avx512(t, neg, &mut best_n);
+                    }
+                    k &= k - 1;
+                }
+            }
+            o += LANES;
+        }
+        if nearest && best_n.1 < best_p.1 {
+            return Some((best_n.0, best_n.1, true));
+        }
+        (best_p.0 != usize::MAX).then_some((best_p.0, best_p.1, false))
+    }
+
+    /// [`TileIndex::visit`] on AVX-512: the same f64 operations lane by
+    /// lane (no fused multiply-add), members in ascending index order.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn visit_avx512(&self, t: usize, q: [f64; 4], best: &mut (usize, f64)) {
+        use std::arch::x86_64::*;
+        let (a, b) = (self.start[t], self.start[t + 1]);
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
+        let mut o = a;
+        while o < b {
+            // SAFETY: o + 8 <= b <= the member arrays' length.
+            let dx = _mm512_sub_pd(_mm512_loadu_pd(self.mx.as_ptr().add(o)), qx);
+            let dy = _mm512_sub_pd(_mm512_loadu_pd(self.my.as_ptr().add(o)), qy);
+            let dz = _mm512_sub_pd(_mm512_loadu_pd(self.mz.as_ptr().add(o)), qz);
+            let dw = _mm512_sub_pd(_mm512_loadu_pd(self.mw.as_ptr().add(o)), qw);
+            let d = _mm512_add_pd(
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
+                _mm512_mul_pd(dw, dw),
+            );
+            let mn = _mm512_reduce_min_pd(d);
+            if mn <= best.1 {
+                // Members ascend by node index (padding, +inf, last): the
+                // first lane holding the minimum has the lowest index.
+                let k = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(d, _mm512_set1_pd(mn));
+                let i = *self.mi.get_unchecked(o + k.trailing_zeros() as usize) as usize;
+                if mn < best.1 || i < best.0 {
+                    *best = (i, mn);
+                }
+            }
+            o += LANES;
+        }
+    }
+
+    #[inline(always)]
+    fn winner_portable(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
+        let neg = [-q[0], -q[1], -q[2], -q[3]];
+        let padded = self.cx.len();
+        if padded > MAX_TILES {
+            return None;
+        }
+        // Squared distances to the centres, both signs (on the stack,
+        // written before they are read).
+        let mut bp = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        let mut bn = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        // SAFETY: `padded <= MAX_TILES`; `centre_dists` writes every slot of
+        // the slices before anything reads them (f64 has no invalid bits).
+        let dp = unsafe { std::slice::from_raw_parts_mut(bp.as_mut_ptr().cast::<f64>(), padded) };
+        let dn = unsafe { std::slice::from_raw_parts_mut(bn.as_mut_ptr().cast::<f64>(), padded) };
+        centre_dists(&self.cx, &self.cy, &self.cz, &self.cw, q, dp);
+        if nearest {
+            centre_dists(&self.cx, &self.cy, &self.cz, &self.cw, neg, dn);
+        } else {
+            dn.fill(f64::INFINITY);
+        }
+        let argmin = |d: &[f64]| {
+            let mut b = (0usize, f64::INFINITY);
+            for (i, &v) in d.iter().enumerate() {
+                if v < b.1 {
+                    b = (i, v);
+                }
+            }
+            b.0
+        };
+        let mut best_p = (usize::MAX, f64::INFINITY);
+        let mut best_n = (usize::MAX, f64::INFINITY);
+        let tp = argmin(dp);
+        self.visit(tp, q, &mut best_p);
+        let tn = if nearest {
+            let t = argmin(dn);
+            self.visit(t, neg, &mut best_n);
+            t
+        } else {
+            usize::MAX
+        };
+        let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
+        let slack = MARGIN * m * m;
+        let reach = (best_p.1.min(best_n.1) + slack).sqrt() * (1.0 + MARGIN);
+        // Tiles in reach: count first (too many: give up), then visit.
+        let within = |d: &[f64], t: usize| {
+            let lim = self.r[t] + reach;
+            d[t] <= lim * lim * (1.0 + MARGIN)
+        };
+        let limit = self.tiles.div_ceil(3);
+        let mut count = 0;
+        for t in 0..self.tiles {
+            count += usize::from(t != tp && within(dp, t)) + usize::from(nearest && t != tn && within(dn, t));
+        }
+        if count > limit {
+            return None;
+        }
+        for t in 0..self.tiles {
+            if t != tp && within(dp, t) {
+                self.visit(t, q, &mut best_p);
+            }
+            if nearest && t != tn && within(dn, t) {
+                self.visit(t, neg, &mut best_n);
+            }
+        }
+        if nearest && best_n.1 < best_p.1 {
+            return Some((best_n.0, best_n.1, true));
+        }
+        (best_p.0 != usize::MAX).then_some((best_p.0, best_p.1, false))
+    }
+
+    /// Exact distances of tile `t`'s members; keeps the smallest `(d, index)`.
+    #[inline(always)]
+    fn visit(&self, t: usize, q: [f64; 4], best: &mut (usize, f64)) {
+        let (a, b) = (self.start[t], self.start[t + 1]);
+        let mut o = a;
+        while o < b {
+            // One block of LANES members: distances, then the running best.
+            let mut d = [0.0f64; LANES];
+            for k in 0..LANES {
+                let dx = self.mx[o + k] - q[0];
+                let dy = self.my[o + k] - q[1];
+                let dz = self.mz[o + k] - q[2];
+                let dw = self.mw[o + k] - q[3];
+                d[k] = dx * dx + dy * dy + dz * dz + dw * dw;
+            }
+            for (k, &dk) in d.iter().enumerate() {
+                let i = self.mi[o + k];
+                if i != u32::MAX && (dk < best.1 || (dk == best.1 && (i as usize) < best.0)) {
+                    *best = (i as usize, dk);
+                }
+            }
+            o += LANES;
+        }
+    }
+}
+
+#[inline(always)]
+fn centre_dists(cx: &[f64], cy: &[f64], cz: &[f64], cw: &[f64], q: [f64; 4], out: &mut [f64]) {
+    for i in 0..out.len() {
+        let dx = cx[i] - q[0];
+        let dy = cy[i] - q[1];
+        let dz = cz[i] - q[2];
+        let dw = cw[i] - q[3];
+        out[i] = dx * dx + dy * dy + dz * dz + dw * dw;
+    }
+}

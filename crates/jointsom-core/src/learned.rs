@@ -92,6 +92,9 @@ impl LearnedParams {
         if self.k < 1 {
             return Err(invalid("k", "an integer >= 1", self.k));
         }
+        if self.k > K_MAX {
+            return Err(invalid("k", format!("an integer from 1 to {K_MAX}"), self.k));
+        }
         if !(self.margin.is_finite() && self.margin >= 0.0) {
             return Err(invalid("margin", "a finite number >= 0 (units of h)", self.margin));
         }
@@ -119,6 +122,46 @@ pub struct LearnedConstraint {
     /// 95th percentile of each sample's angle to its `k`-th nearest
     /// neighbour: how far a hull's samples may lie beyond the nearest one.
     locality: f64,
+    /// The samples again, grouped by node (node order, then sample index),
+    /// as columns, so that a lattice row of nodes is one contiguous run.
+    by_node: ByNode,
+}
+
+/// Samples grouped by their node, as four columns plus original indices.
+#[derive(Clone, Debug, Default)]
+struct ByNode {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    w: Vec<f64>,
+    index: Vec<u32>,
+    /// `start[i]..start[i + 1]` are node `i`'s samples.
+    start: Vec<usize>,
+}
+
+/// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
+#[inline(always)]
+fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
+    let worst = if out.len < k { (f64::INFINITY, u32::MAX) } else { out.keys[k - 1] };
+    if !(key < worst.0 || (key == worst.0 && j < worst.1)) || Some(j) == skip {
+        return;
+    }
+    let mut p = out.len.min(k - 1);
+    while p > 0 && (key < out.keys[p - 1].0 || (key == out.keys[p - 1].0 && j < out.keys[p - 1].1)) {
+        out.keys[p] = out.keys[p - 1];
+        p -= 1;
+    }
+    out.keys[p] = (key, j);
+    out.len = (out.len + 1).min(k);
+}
+
+/// Most samples a local hull may use (`k` is capped here).
+pub const K_MAX: usize = 64;
+
+/// The `k` nearest candidates as `(-|q.s|, sample index)`, ascending.
+struct Nearest {
+    keys: [(f64, u32); K_MAX],
+    len: usize,
 }
 
 impl LearnedConstraint {
@@ -143,7 +186,29 @@ impl LearnedConstraint {
             }
             owned[o].push(i as u32);
         }
-        let mut c = LearnedConstraint { som, samples, owned, params, h: 0.0, boundary: Vec::new(), locality: f64::INFINITY };
+        let mut by_node = ByNode { start: Vec::with_capacity(owned.len() + 1), ..ByNode::default() };
+        for list in &owned {
+            by_node.start.push(by_node.x.len());
+            for &j in list {
+                let q = samples[j as usize];
+                by_node.x.push(q.x);
+                by_node.y.push(q.y);
+                by_node.z.push(q.z);
+                by_node.w.push(q.w);
+                by_node.index.push(j);
+            }
+        }
+        by_node.start.push(by_node.x.len());
+        let mut c = LearnedConstraint {
+            som,
+            samples,
+            owned,
+            params,
+            h: 0.0,
+            boundary: Vec::new(),
+            locality: f64::INFINITY,
+            by_node,
+        };
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
         let k = c.params.k;
@@ -241,26 +306,129 @@ impl LearnedConstraint {
     }
 
     fn local_tangents_excluding(&self, q: Quat, skip: Option<u32>) -> Vec<Vec3> {
-        let mut cand: Vec<(f64, u32)> = self
-            .candidates(q)
-            .into_iter()
-            .filter(|&j| Some(j) != skip)
-            .map(|j| (-q.dot(self.samples[j as usize]).abs(), j))
-            .collect();
-        let k = self.params.k.min(cand.len());
-        if k == 0 {
+        self.tangents_of(q, &self.nearest(q, skip))
+    }
+
+    /// Tangent vectors at `q` of the nearest candidates within locality.
+    fn tangents_of(&self, q: Quat, near: &Nearest) -> Vec<Vec3> {
+        if near.len == 0 {
             return Vec::new();
         }
-        cand.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let near = &cand[..k];
-        // Angles from |dot| (the keys are -|dot|), kept within locality of the nearest.
-        let angle = |key: f64| 2.0 * (-key).min(1.0).acos();
-        let nearest = near.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
-        let limit = angle(nearest) + self.locality;
-        near.iter()
-            .filter(|c| angle(c.0) <= limit)
-            .map(|&(_, j)| tangent(q, self.samples[j as usize]))
-            .collect()
+        self.local(near).map(|j| tangent(q, self.samples[j as usize])).collect()
+    }
+
+    /// The nearest candidates within locality of the nearest one: rotation
+    /// angle at most `angle(nearest) + locality`, tested as `|q.s| >=
+    /// cos(limit / 2)` (the keys are `-|q.s|`; angle = 2 acos |q.s|).
+    fn local<'a>(&self, near: &'a Nearest) -> impl Iterator<Item = u32> + 'a {
+        let near = &near.keys[..near.len];
+        let limit = 2.0 * (-near[0].0).min(1.0).acos() + self.locality;
+        let min_dot = if limit >= std::f64::consts::PI { f64::NEG_INFINITY } else { (limit / 2.0).cos() };
+        near.iter().enumerate().filter(move |(i, c)| *i == 0 || -c.0 >= min_dot).map(|(_, c)| c.1)
+    }
+
+    /// Offers samples `o..end` (by node) to the running `k` nearest.
+    fn scan_run(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+        let b = &self.by_node;
+        for t in o..end {
+            // The same arithmetic as `Quat::dot`.
+            let d = q.x * b.x[t] + q.y * b.y[t] + q.z * b.z[t] + q.w * b.w[t];
+            offer(out, k, -d.abs(), b.index[t], skip);
+        }
+    }
+
+    /// [`Self::scan_run`], 8 samples at a time (same products and sums,
+    /// no fused multiply-add); only lanes that beat the current `k`-th
+    /// key are offered.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_run_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+        use std::arch::x86_64::*;
+        let b = &self.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let mut t = o;
+        while t < end {
+            // The last block of a run loads only its real lanes.
+            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+            let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
+            let d = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
+                    _mm512_mul_pd(qz, ld(&b.z)),
+                ),
+                _mm512_mul_pd(qw, ld(&b.w)),
+            );
+            // -|d|: set the sign bit.
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+            let worst = if out.len < k { f64::INFINITY } else { out.keys[k - 1].0 };
+            let mut m = u32::from(_mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(worst)));
+            if m != 0 {
+                let mut ks = [0.0f64; 8];
+                _mm512_storeu_pd(ks.as_mut_ptr(), key);
+                while m != 0 {
+                    let lane = m.trailing_zeros() as usize;
+                    offer(out, k, ks[lane], *b.index.get_unchecked(t + lane), skip);
+                    m &= m - 1;
+                }
+            }
+            t += 8;
+        }
+    }
+
+    /// The `k` candidates (samples of the winner's lattice neighbourhood)
+    /// with the largest `|q.s|`, ties to the lower sample index, ascending
+    /// by `(-|q.s|, index)`.
+    fn nearest(&self, q: Quat, skip: Option<u32>) -> Nearest {
+        let mut out = Nearest { keys: [(f64::INFINITY, u32::MAX); K_MAX], len: 0 };
+        let k = self.params.k.min(K_MAX);
+        let win = self.som.winner(q, SignMode::Nearest).index as usize;
+        let l = self.som.lattice();
+        let (r0, c0, l0) = l.coords(win);
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        #[cfg(target_arch = "x86_64")]
+        let simd = std::arch::is_x86_feature_detected!("avx512f");
+        let run = |out: &mut Nearest, base: usize, c_lo: usize, c_hi: usize| {
+            let (o, end) = (self.by_node.start[base + c_lo], self.by_node.start[base + c_hi + 1]);
+            #[cfg(target_arch = "x86_64")]
+            if simd {
+                // SAFETY: AVX-512F was detected.
+                unsafe { self.scan_run_avx512(q, o, end, k, skip, out) };
+                return;
+            }
+            self.scan_run(q, o, end, k, skip, out);
+        };
+        // The winner's immediate neighbourhood first, so that the k-th key
+        // is tight before the wider scan (fewer insertions); then the rest
+        // of the box, skipping what was scanned. The set found is the same.
+        let inner = reach.min(1);
+        let span = |c: usize, r: usize, n: usize| (c.saturating_sub(r), (c + r).min(n - 1));
+        let (ia, ib) = span(c0, inner, l.cols);
+        let (ra, rb) = span(r0, inner, l.rows);
+        let (la, lb) = span(l0, inner, l.layers);
+        for li in la..=lb {
+            for ri in ra..=rb {
+                run(&mut out, (li * l.rows + ri) * l.cols, ia, ib);
+            }
+        }
+        for li in l0.saturating_sub(reach)..=(l0 + reach).min(l.layers - 1) {
+            for ri in r0.saturating_sub(reach)..=(r0 + reach).min(l.rows - 1) {
+                let base = (li * l.rows + ri) * l.cols;
+                if (la..=lb).contains(&li) && (ra..=rb).contains(&ri) {
+                    if ca < ia {
+                        run(&mut out, base, ca, ia - 1);
+                    }
+                    if ib < cb {
+                        run(&mut out, base, ib + 1, cb);
+                    }
+                } else {
+                    run(&mut out, base, ca, cb);
+                }
+            }
+        }
+        out
     }
 
     /// The tangent-space offset from `q` to its local hull (zero inside).
@@ -268,7 +436,11 @@ impl LearnedConstraint {
     /// nearest sample): a query farther than the data's local scale from
     /// every sample is outside, whatever the hull of distant samples says.
     fn hull_offset(&self, q: Quat) -> Option<Vec3> {
-        let t = self.local_tangents(q);
+        self.hull_offset_of(q, &self.nearest(q, None))
+    }
+
+    fn hull_offset_of(&self, q: Quat, near: &Nearest) -> Option<Vec3> {
+        let t = self.tangents_of(q, near);
         let (p, _) = min_norm_point(&t)?;
         let near = t.iter().copied().min_by(|a, b| a.norm().total_cmp(&b.norm()))?;
         let floor = near.norm() - self.locality;
@@ -288,7 +460,41 @@ impl LearnedConstraint {
     }
 
     pub fn is_valid(&self, q: Quat) -> bool {
-        self.hull_distance(q) <= self.margin_h() + crate::constraint::BOUNDARY_TOL
+        let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL;
+        let near = self.nearest(q, None);
+        if near.len == 0 {
+            return false;
+        }
+        // Shortcuts that the full test would confirm: the hull distance is
+        // at most the nearest sample's angle `d1` (a vertex of the hull)
+        // and at least `d1 - locality` (the floor). `SAFE` keeps rounding
+        // (near-ties of the nearest, the min-norm solver) out of both; the
+        // band between them takes the full test.
+        const SAFE: f64 = 1e-12;
+        let d1 = tangent(q, self.samples[near.keys[0].1 as usize]).norm();
+        if d1 <= lim - SAFE {
+            return true;
+        }
+        if d1 - self.locality > lim + SAFE {
+            return false;
+        }
+        // Inside the hull (distance 0) needs no log maps: whether the
+        // origin lies in the convex hull does not change when each point
+        // is scaled by a positive factor, and the tangent of a sample is
+        // its vector part of `q* s` (sign-aligned) times `angle / sin`,
+        // at least 2. A min-norm point below 1e-12 therefore puts the
+        // tangent hull within ~1e-12 of the origin, far inside `lim`.
+        let v: Vec<Vec3> = self
+            .local(&near)
+            .map(|j| {
+                let r = q.conjugate() * self.samples[j as usize];
+                if r.w < 0.0 { -r.vector() } else { r.vector() }
+            })
+            .collect();
+        if min_norm_point(&v).is_some_and(|(p, _)| p.norm() <= 1e-12) {
+            return true;
+        }
+        self.hull_offset_of(q, &near).map_or(f64::INFINITY, |x| x.norm()) <= lim
     }
 
     /// The samples marked as lying on the learned boundary.

@@ -26,7 +26,9 @@ test-python: $(BUILD)
 
 bench: $(BUILD) $(BENCH_DEPS)
 	cargo bench -p jointsom-core --bench som
-	$(VPY) benchmarks/bench_foundation.py --out BENCHMARKS.md
+	$(VPY) benchmarks/bench_foundation.py --out benchmarks/results/foundation.md
+	$(VPY) benchmarks/bench_performance.py --out benchmarks/results/performance.md
+	$(VPY) benchmarks/combine.py
 
 build: $(BUILD)
 

@@ -28,6 +28,7 @@ from .errors import (
 )
 from .io import load_model, read_quaternions, save_model, write_quaternions_csv
 from .learned import LearnedConstraint
+from .threads import get_num_threads, num_threads, set_num_threads
 from .metrics import evaluate
 from .motion import BvhMotion, MotionFileError, read_bvh, read_deepmimic
 from .quat import (
@@ -48,6 +49,9 @@ from .sampling import sample_cone, sample_cone_directions, sample_sphere, sample
 from .som import QuaternionSOM
 
 __all__ = [
+    "set_num_threads",
+    "get_num_threads",
+    "num_threads",
     "__version__",
     "QuaternionSOM",
     "LearnedConstraint",

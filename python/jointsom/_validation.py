@@ -81,12 +81,14 @@ def as_quats(q, *, scalar_first: bool = False, name: str = "q", normalize: bool 
     QuaternionTypeError
         Strings, complex or other non-real data.
     """
-    if (type(q) is np.ndarray and q.dtype == np.float64 and q.ndim == 2 and q.shape[1] == 4 and q.shape[0] > 0
-            and q.flags.c_contiguous and not scalar_first):
-        # Fast path: one parallel pass in Rust; clean input is used as is.
-        bad, zero, non_unit = _core.quat_scan(q, UNIT_TOL)
-        if bad < 0 and zero < 0 and (non_unit == 0 or not normalize):
-            return q, False
+    if type(q) is np.ndarray and q.dtype == np.float64 and q.flags.c_contiguous and not scalar_first:
+        # Fast path: one pass in Rust; clean input is used as is (a view).
+        shape = q.shape
+        if (len(shape) == 2 and shape[1] == 4 and shape[0] > 0) or shape == (4,):
+            arr = q.reshape(-1, 4)
+            bad, zero, non_unit = _core.quat_scan(arr, UNIT_TOL)
+            if bad < 0 and zero < 0 and (non_unit == 0 or not normalize):
+                return arr, len(shape) == 1
     if isinstance(q, Rotation):
         arr = np.atleast_2d(q.as_quat())  # scipy: scalar-last
         single = bool(q.single)

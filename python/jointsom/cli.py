@@ -362,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
         "Quaternions are scalar-last (x, y, z, w); CSV files name columns qx,qy,qz,qw.",
     )
     p.add_argument("--version", action="version", version=f"jointsom {__version__}")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="threads for batch work (default: one per core, or JOINTSOM_NUM_THREADS); results do not depend on it")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def common(sp):
@@ -474,6 +476,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.threads is not None:
+            from .threads import set_num_threads
+
+            set_num_threads(args.threads)
         with warnings.catch_warnings():
             warnings.simplefilter("always", NonUnitQuaternionWarning)
             warnings.showwarning = _show_warning

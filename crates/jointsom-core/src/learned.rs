@@ -300,11 +300,6 @@ impl LearnedConstraint {
         out
     }
 
-    /// Tangent vectors at `q` of its `k` nearest candidate samples.
-    fn local_tangents(&self, q: Quat) -> Vec<Vec3> {
-        self.local_tangents_excluding(q, None)
-    }
-
     fn local_tangents_excluding(&self, q: Quat, skip: Option<u32>) -> Vec<Vec3> {
         self.tangents_of(q, &self.nearest(q, skip))
     }

@@ -17,6 +17,7 @@ pub mod hull;
 pub mod index;
 pub mod kernels;
 pub mod learned;
+pub mod parallel;
 pub mod quat;
 pub mod region;
 pub mod som;

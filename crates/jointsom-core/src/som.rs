@@ -363,6 +363,8 @@ pub struct Som {
     /// The exact tile index of [`crate::index`], likewise.
     tiles: std::sync::OnceLock<Option<crate::index::TileIndex>>,
     use_tiles: bool,
+    /// Each prototype normalised, for [`Som::correct_all`]; likewise.
+    units: std::sync::OnceLock<Vec<Result<Quat>>>,
 }
 
 /// Equal lattice, kernel and weights; the f32 copies and `max_abs` are
@@ -421,6 +423,7 @@ impl Som {
             norms: std::sync::OnceLock::new(),
             tiles: std::sync::OnceLock::new(),
             use_tiles: true,
+            units: std::sync::OnceLock::new(),
         })
     }
 
@@ -557,7 +560,7 @@ impl Som {
     /// # Errors
     /// A winning prototype of zero norm.
     pub fn correct_all(&self, qs: &[Quat], mode: SignMode) -> Result<Vec<Quat>> {
-        let unit: Vec<Result<Quat>> = (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect();
+        let unit = self.units.get_or_init(|| (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect());
         qs.par_iter()
             .with_min_len(2048)
             .map(|&q| {
@@ -648,9 +651,10 @@ impl Som {
     /// Returns the winner.
     #[inline]
     fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
-        if self.norms.get().is_some() || self.tiles.get().is_some() {
+        if self.norms.get().is_some() || self.tiles.get().is_some() || self.units.get().is_some() {
             self.norms = std::sync::OnceLock::new();
             self.tiles = std::sync::OnceLock::new();
+            self.units = std::sync::OnceLock::new();
         }
         let (win, _) = self.winner_strict(x);
         // Keep `max_abs` a bound for the f32 screen without looking at the

@@ -80,6 +80,23 @@ fn same_len(a: usize, b: usize) -> PyResult<()> {
     }
 }
 
+/// Releases the GIL and runs `f` on the configured thread pool.
+fn detach<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
+    py.detach(|| jointsom_core::parallel::install(f))
+}
+
+/// Threads for batch calls (0: one per core). Results do not depend on it.
+#[pyfunction]
+fn set_num_threads(n: usize) -> PyResult<()> {
+    jointsom_core::parallel::set_num_threads(n).map_err(to_py)
+}
+
+/// Threads batch calls use now.
+#[pyfunction]
+fn get_num_threads() -> usize {
+    jointsom_core::parallel::num_threads()
+}
+
 fn quat_array(py: Python<'_>, q: Vec<Quat>) -> Bound<'_, PyArray2<f64>> {
     let n = q.len();
     let flat: Vec<f64> = bytemuck::allocation::cast_vec(q);
@@ -115,7 +132,7 @@ fn quat_multiply<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (a, b) = (quats(&a, "a")?, quats(&b, "b")?);
     same_len(a.len(), b.len())?;
-    let r = py.detach(|| batch::multiply(a, b));
+    let r = detach(py, || batch::multiply(a, b));
     Ok(quat_array(py, r))
 }
 
@@ -123,7 +140,7 @@ fn quat_multiply<'py>(
 #[pyfunction]
 fn quat_conjugate<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let q = quats(&q, "q")?;
-    let r = py.detach(|| batch::map(q, |q| q.conjugate()));
+    let r = detach(py, || batch::map(q, |q| q.conjugate()));
     Ok(quat_array(py, r))
 }
 
@@ -132,7 +149,7 @@ fn quat_conjugate<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResu
 #[pyfunction]
 fn quat_scan(py: Python<'_>, q: PyReadonlyArray2<'_, f64>, unit_tol: f64) -> PyResult<(i64, i64, usize)> {
     let q = quats(&q, "q")?;
-    let s = py.detach(|| batch::scan(q, unit_tol));
+    let s = detach(py, || batch::scan(q, unit_tol));
     let idx = |o: Option<usize>| o.map_or(-1, |i| i as i64);
     Ok((idx(s.first_non_finite), idx(s.first_zero), s.maybe_non_unit))
 }
@@ -149,7 +166,7 @@ fn quat_normalize<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResu
 #[pyfunction]
 fn quat_canonical<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let q = quats(&q, "q")?;
-    let r = py.detach(|| batch::map(q, |q| q.canonical()));
+    let r = detach(py, || batch::map(q, |q| q.canonical()));
     Ok(quat_array(py, r))
 }
 
@@ -162,7 +179,7 @@ fn quat_rotate<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (q, v) = (quats(&q, "q")?, vecs(&v, "v")?);
     same_len(q.len(), v.len())?;
-    let r = py.detach(|| batch::rotate(q, v));
+    let r = detach(py, || batch::rotate(q, v));
     Ok(vec_array(py, r))
 }
 
@@ -175,7 +192,7 @@ fn quat_angle_between<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (a, b) = (quats(&a, "a")?, quats(&b, "b")?);
     same_len(a.len(), b.len())?;
-    let r = py.detach(|| batch::angle_between(a, b));
+    let r = detach(py, || batch::angle_between(a, b));
     Ok(r.into_pyarray(py))
 }
 
@@ -187,7 +204,7 @@ fn quat_to_limbs<'py>(
     axis: [f64; 3],
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
-    let r = py.detach(|| batch::limbs(q, axis));
+    let r = detach(py, || batch::limbs(q, axis));
     Ok(vec_array(py, r))
 }
 
@@ -199,7 +216,7 @@ fn limbs_to_quat<'py>(
     axis: [f64; 3],
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (v, axis) = (vecs(&v, "v")?, axis3(axis)?);
-    let r = py.detach(|| batch::from_limbs(v, axis));
+    let r = detach(py, || batch::from_limbs(v, axis));
     Ok(quat_array(py, r))
 }
 
@@ -211,7 +228,7 @@ fn quat_swing_twist<'py>(
     axis: [f64; 3],
 ) -> PyResult<(Quats<'py>, Quats<'py>)> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
-    let (s, t) = py.detach(|| batch::swing_twist(q, axis));
+    let (s, t) = detach(py, || batch::swing_twist(q, axis));
     Ok((quat_array(py, s), quat_array(py, t)))
 }
 
@@ -223,7 +240,7 @@ fn quat_twist_angle<'py>(
     axis: [f64; 3],
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
-    let r = py.detach(|| batch::map(q, |q| q.twist_angle(axis)));
+    let r = detach(py, || batch::map(q, |q| q.twist_angle(axis)));
     Ok(r.into_pyarray(py))
 }
 
@@ -244,21 +261,21 @@ impl Cone {
     fn swing_angle<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = quats(&q, "q")?;
         let c = self.inner;
-        let r = py.detach(|| batch::map(q, |q| c.swing_angle(*q)));
+        let r = detach(py, || batch::map(q, |q| c.swing_angle(*q)));
         Ok(r.into_pyarray(py))
     }
 
     fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
         let q = quats(&q, "q")?;
         let c = self.inner;
-        let r = py.detach(|| c.is_valid_all(q));
+        let r = detach(py, || c.is_valid_all(q));
         Ok(r.into_pyarray(py))
     }
 
     fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;
         let c = self.inner;
-        let r = py.detach(|| c.correct_all(q));
+        let r = detach(py, || c.correct_all(q));
         Ok(quat_array(py, r))
     }
 }
@@ -276,14 +293,14 @@ macro_rules! constraint_methods {
             fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = py.detach(|| batch::map(q, |q| c.is_valid(*q)));
+                let r = detach(py, || batch::map(q, |q| c.is_valid(*q)));
                 Ok(r.into_pyarray(py))
             }
 
             fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = py.detach(|| batch::map(q, |q| c.correct(*q)));
+                let r = detach(py, || batch::map(q, |q| c.correct(*q)));
                 Ok(quat_array(py, r))
             }
         }
@@ -297,7 +314,7 @@ macro_rules! signed_distance_method {
             fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = py.detach(|| batch::map(q, |q| c.signed_distance(*q)));
+                let r = detach(py, || batch::map(q, |q| c.signed_distance(*q)));
                 Ok(r.into_pyarray(py))
             }
         }
@@ -374,7 +391,7 @@ impl PySwingTwist {
     fn angles<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<(Floats<'py>, Floats<'py>)> {
         let q = quats(&q, "q")?;
         let c = &self.inner;
-        let (s, t): (Vec<f64>, Vec<f64>) = py.detach(|| batch::map(q, |q| c.angles(*q))).into_iter().unzip();
+        let (s, t): (Vec<f64>, Vec<f64>) = detach(py, || batch::map(q, |q| c.angles(*q))).into_iter().unzip();
         Ok((s.into_pyarray(py), t.into_pyarray(py)))
     }
 
@@ -382,7 +399,7 @@ impl PySwingTwist {
     fn clamp_separately<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;
         let c = &self.inner;
-        let r = py.detach(|| batch::map(q, |q| c.clamp_separately(*q)));
+        let r = detach(py, || batch::map(q, |q| c.clamp_separately(*q)));
         Ok(quat_array(py, r))
     }
 }
@@ -453,7 +470,7 @@ impl PySom {
         };
         let data = quats(&data, "data")?;
         let mut py_err: Option<PyErr> = None;
-        let result = py.detach(|| {
+        let result = detach(py, || {
             som::train(&params, data, seed, &mut |r| {
                 Python::attach(|py| {
                     let step = || -> PyResult<bool> {
@@ -507,7 +524,7 @@ impl PySom {
     ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>)> {
         let q = quats(&q, "q")?;
         let (mut idx, mut d, mut f) = (vec![0u32; q.len()], vec![0.0f64; q.len()], vec![false; q.len()]);
-        py.detach(|| self.inner.winners_into(q, sign_mode(strict), &mut idx, &mut d, &mut f));
+        detach(py, || self.inner.winners_into(q, sign_mode(strict), &mut idx, &mut d, &mut f));
         Ok((idx.into_pyarray(py), d.into_pyarray(py), f.into_pyarray(py)))
     }
 
@@ -515,18 +532,18 @@ impl PySom {
     fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;
         let s = &self.inner;
-        let r = py.detach(|| s.correct_all(q, sign_mode(strict)));
+        let r = detach(py, || s.correct_all(q, sign_mode(strict)));
         Ok(quat_array(py, r.map_err(to_py)?))
     }
 
     fn quantization_error(&self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>, strict: bool) -> PyResult<f64> {
         let q = quats(&q, "q")?;
-        py.detach(|| self.inner.quantization_error(q, sign_mode(strict))).map_err(to_py)
+        detach(py, || self.inner.quantization_error(q, sign_mode(strict))).map_err(to_py)
     }
 
     fn topographic_error(&self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>, strict: bool) -> PyResult<f64> {
         let q = quats(&q, "q")?;
-        py.detach(|| self.inner.topographic_error(q, sign_mode(strict))).map_err(to_py)
+        detach(py, || self.inner.topographic_error(q, sign_mode(strict))).map_err(to_py)
     }
 }
 
@@ -588,7 +605,7 @@ impl Learned {
     fn hull_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = quats(&q, "q")?;
         let c = &self.inner;
-        let r = py.detach(|| batch::map(q, |q| c.hull_distance(*q)));
+        let r = detach(py, || batch::map(q, |q| c.hull_distance(*q)));
         Ok(r.into_pyarray(py))
     }
 }
@@ -626,6 +643,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quat_conjugate, m)?)?;
     m.add_function(wrap_pyfunction!(quat_normalize, m)?)?;
     m.add_function(wrap_pyfunction!(quat_scan, m)?)?;
+    m.add_function(wrap_pyfunction!(set_num_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(get_num_threads, m)?)?;
     m.add_function(wrap_pyfunction!(quat_canonical, m)?)?;
     m.add_function(wrap_pyfunction!(quat_rotate, m)?)?;
     m.add_function(wrap_pyfunction!(quat_angle_between, m)?)?;

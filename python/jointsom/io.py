@@ -100,8 +100,12 @@ def read_quaternions(path, *, scalar_first: bool = False) -> np.ndarray:
     if suffix == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
-        except ValueError as exc:
-            raise DataFileError(f"{path}: not a numeric .npy array ({exc}).") from None
+        except OSError:
+            raise
+        except Exception as exc:  # numpy's header parser raises many kinds (ValueError, SyntaxError, EOFError...)
+            raise DataFileError(f"{path}: not a readable .npy array of numbers ({type(exc).__name__}: {exc}).") from None
+        if not isinstance(arr, np.ndarray):
+            raise DataFileError(f"{path}: expected one .npy array, found {type(arr).__name__}.")
         if arr.ndim != 2 or arr.shape[1] != 4 or arr.dtype.kind not in "iuf":
             raise DataFileError(
                 f"{path}: expected a numeric array of shape (n, 4), got dtype {arr.dtype} and shape {arr.shape}."
@@ -113,7 +117,16 @@ def read_quaternions(path, *, scalar_first: bool = False) -> np.ndarray:
 
 
 def _read_csv(path: Path) -> np.ndarray:
-    with open(path, newline="", encoding="utf-8") as f:
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise DataFileError(f"{path}, line {line}: byte 0x{data[exc.start]:02x} is not UTF-8 text; "
+                            "expected a CSV text file with a qx,qy,qz,qw header.") from None
+    if "\x00" in text:
+        raise DataFileError(f"{path}: contains NUL bytes; expected a CSV text file with a qx,qy,qz,qw header.")
+    with _io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
         if header is None:

@@ -101,10 +101,22 @@ class BvhMotion:
         return off / np.linalg.norm(off)
 
 
+def _read_text(path) -> str:
+    """The file as UTF-8 text; other bytes give a MotionFileError with the line."""
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise MotionFileError(
+            f"{path}, line {line}: byte 0x{data[exc.start]:02x} is not UTF-8 text; motion files are text."
+        ) from None
+
+
 class _Lines:
     def __init__(self, path):
         self.path = path
-        self.lines = Path(path).read_text(encoding="utf-8", errors="strict").splitlines()
+        self.lines = _read_text(path).splitlines()
         self.i = 0
 
     def error(self, msg, line=None):
@@ -254,7 +266,9 @@ def read_deepmimic(path, joint: str) -> np.ndarray:
         raise MotionFileError(f"{path}: no joint {joint!r} in the DeepMimic humanoid; expected one of "
                               f"{', '.join(DEEPMIMIC_JOINTS)}.")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = json.loads(_read_text(path))
+    except RecursionError:
+        raise MotionFileError(f"{path}: nested too deeply to be a DeepMimic clip.") from None
     except json.JSONDecodeError as exc:
         raise MotionFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg}).") from None
     frames = doc.get("Frames") if isinstance(doc, dict) else None

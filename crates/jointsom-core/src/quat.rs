@@ -359,9 +359,12 @@ impl Quat {
     /// `self` and `axis` have unit length.
     pub fn swing_twist(self, axis: Vec3) -> (Quat, Quat) {
         let p = self.vector().dot(axis);
-        let t = Quat::from_xyzw(axis.x * p, axis.y * p, axis.z * p, self.w);
-        let n = t.norm();
-        if n <= f64::MIN_POSITIVE {
+        // The twist is (p axis, w) normalised. Normalise the pair (p, w),
+        // scaled by its larger magnitude first, so that a tiny pair (a
+        // swing within rounding of a half turn, or subnormal values) keeps
+        // full precision and the twist stays exactly about `axis`.
+        let m = p.abs().max(self.w.abs());
+        if m == 0.0 || !m.is_finite() {
             // A half-turn swing, which q and -q both are: take the canonical
             // sign as the swing (w >= 0, and the same swing for q and -q) and
             // let the twist, +-identity, carry the sign of self.
@@ -369,7 +372,10 @@ impl Quat {
             let twist = if swing == self { Quat::IDENTITY } else { -Quat::IDENTITY };
             return (swing, twist);
         }
-        let twist = t.scale(1.0 / n);
+        let (ps, ws) = (p / m, self.w / m);
+        let h = (ps * ps + ws * ws).sqrt();
+        let (pn, wn) = (ps / h, ws / h);
+        let twist = Quat::from_xyzw(axis.x * pn, axis.y * pn, axis.z * pn, wn);
         let mut swing = self * twist.conjugate();
         // swing.w == n > 0 in exact arithmetic; drop the rounding residue
         // along the axis, which must be zero by construction.

@@ -96,8 +96,10 @@ class BvhMotion:
         joint, or the End Site), normalised."""
         j = self.joint(name)
         off = self.joints[j.children[0]].offset if j.children else j.end_site
-        if off is None or not np.linalg.norm(off) > 0:
+        m = None if off is None else float(np.abs(off).max())
+        if off is None or not m > 0:
             raise MotionFileError(f"{self.path}: joint {name!r} has no child bone with a non-zero offset.")
+        off = off / m  # scale first: huge offsets must not overflow the norm
         return off / np.linalg.norm(off)
 
 
@@ -141,6 +143,12 @@ def _floats(lines, toks, n, what):
         raise lines.error(f"{bad!r} is not a number ({what})") from None
 
 
+def _finite(lines, v, what):
+    if not np.isfinite(v).all():
+        raise lines.error(f"{what} holds a non-finite value ({' '.join(map(str, v))}); expected finite numbers")
+    return v
+
+
 def _is_number(t):
     try:
         float(t)
@@ -177,7 +185,7 @@ def read_bvh(path) -> BvhMotion:
         while True:
             t = lines.next_tokens("OFFSET, CHANNELS, JOINT, End Site or }")
             if t[0] == "OFFSET":
-                j.offset = _floats(lines, t[1:], 3, "OFFSET")
+                j.offset = _finite(lines, _floats(lines, t[1:], 3, "OFFSET"), "OFFSET")
             elif t[0] == "CHANNELS":
                 try:
                     k = int(t[1])
@@ -201,7 +209,7 @@ def read_bvh(path) -> BvhMotion:
                 o = lines.next_tokens("OFFSET")
                 if o[0] != "OFFSET":
                     raise lines.error("expected OFFSET in End Site")
-                j.end_site = _floats(lines, o[1:], 3, "OFFSET")
+                j.end_site = _finite(lines, _floats(lines, o[1:], 3, "OFFSET"), "OFFSET")
                 if lines.next_tokens("}") != ["}"]:
                     raise lines.error("expected } closing End Site")
             elif t == ["}"]:

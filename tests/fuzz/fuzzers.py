@@ -53,8 +53,10 @@ def seeds(suffixes):
 
 
 @st.composite
-def mutated(draw, suffixes):
-    pool = seeds(suffixes)
+def mutated(draw, pool):
+    """A seed from ``pool`` (read once by the caller: a pool that changes
+    between examples would make Hypothesis' generation inconsistent),
+    mutated a few times."""
     data = bytearray(draw(st.sampled_from(pool)))
     for _ in range(draw(st.integers(0, 6))):
         op = draw(st.integers(0, 6))
@@ -109,7 +111,7 @@ def _cleanup(p: Path):
 def target_bvh(data: bytes):
     p = _write(data, ".bvh")
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
             warnings.simplefilter("ignore", NonUnitQuaternionWarning)
             try:
                 m = js.read_bvh(p)
@@ -119,7 +121,8 @@ def target_bvh(data: bytes):
                 q = m.local_quaternions(name)
                 assert q.shape == (len(m.frames), 4)
                 try:
-                    m.rest_axis(name)
+                    axis = m.rest_axis(name)
+                    assert np.isfinite(axis).all() and abs(np.linalg.norm(axis) - 1) < 1e-12, axis
                 except MotionFileError:
                     pass
                 if len(q):

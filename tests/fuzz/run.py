@@ -13,11 +13,12 @@ import traceback
 
 from hypothesis import HealthCheck, Phase, given, seed, settings
 
-from tests.fuzz.fuzzers import CORPUS, TARGETS, mutated
+from tests.fuzz.fuzzers import CORPUS, TARGETS, mutated, seeds
 
 
 def fuzz(name: str, seconds: float, base_seed: int = 0, chunk: int = 200) -> dict:
     fn, suffixes = TARGETS[name]
+    pool = seeds(suffixes)
     deadline = time.monotonic() + seconds
     stats = {"target": name, "examples": 0, "chunks": 0, "failures": []}
     kinds = set()
@@ -28,7 +29,7 @@ def fuzz(name: str, seconds: float, base_seed: int = 0, chunk: int = 200) -> dic
         @settings(max_examples=chunk, deadline=None, database=None, phases=[Phase.generate, Phase.shrink],
                   suppress_health_check=list(HealthCheck))
         @seed(base_seed * 1_000_003 + i)
-        @given(mutated(suffixes))
+        @given(mutated(pool))
         def run(data):
             seen.append(1)
             try:

@@ -637,3 +637,28 @@ fn error_cancelled() {
     assert_eq!(calls, 2, "training should stop at the first `false`");
     assert!(message(&e).contains("cancelled"));
 }
+
+/// Found by tests/fuzz.rs: a swing within rounding of a half turn, with a
+/// subnormal projection on the axis, gave a non-unit twist (precision lost
+/// to subnormal squares) and, with the axis quantised, a twist off the
+/// axis; both broke `swing * twist == q`.
+#[test]
+fn swing_twist_near_a_half_turn_with_subnormal_parts() {
+    let cases = [
+        (Quat::from_xyzw(0.0, -0.015709250059348413, -5.526781450484904e155, -0.0), Vec3::new(0.0, -1.0, 0.0)),
+        (Quat::from_xyzw(0.0, 2.839525588639045e171, -0.0, 2.2250738585072014e-308), Vec3::new(0.5550003218668175, 5e-324, -0.7861428941687265)),
+        (Quat::from_xyzw(0.0, -1.1613669823518846e156, 0.0, -0.5546621194176956), Vec3::new(-1.0, 0.0, 0.0)),
+    ];
+    for (q, axis) in cases {
+        let q = q.try_normalize().unwrap();
+        let axis = axis.try_normalize().unwrap();
+        let (s, t) = q.swing_twist(axis);
+        assert!((t.norm() - 1.0).abs() < 1e-15 && (s.norm() - 1.0).abs() < 1e-12, "{s:?} {t:?}");
+        assert!(((s * t).dot(q).abs() - 1.0).abs() < 1e-15);
+        // The twist turns about the axis only.
+        assert!(vdiff(t.vector().cross(axis), Vec3::default()) < 1e-15);
+        let cone = ConeConstraint::new(axis, 0.7591414368590141).unwrap();
+        let c = cone.correct(q);
+        assert!(cone.is_valid(c) && (c.norm() - 1.0).abs() < 1e-15, "{c:?}");
+    }
+}

@@ -1,0 +1,130 @@
+"""Killing a real process while it writes leaves the old file or the
+complete new one, never a torn one (issue 7).
+
+`fit-motion` and `fit` write models through a temporary file in the same
+folder that is flushed, fsynced and renamed over the target. The test polls
+for that temporary file and sends SIGKILL the moment it appears (so the
+kill lands mid-write), and also at random moments. `experiment` appends
+rows to results.csv (a torn last line is dropped and cut off on resume)
+and writes figures and reports atomically; a killed sweep resumed with
+--resume ends with the same rows as an uninterrupted one.
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import jointsom as js
+from jointsom.experiments import RESULT_FIELDS
+from jointsom.io import CsvLog
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGKILL")
+
+
+def start(*args):
+    return subprocess.Popen([sys.executable, "-m", "jointsom", *map(str, args)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def kill_when_temp_appears(proc, folder, name, timeout=60.0, extra=0.0):
+    """SIGKILL `proc` as soon as `.name.*.tmp` exists in `folder` (plus
+    `extra` seconds). Returns whether the temporary file was seen."""
+    end = time.monotonic() + timeout
+    prefix = f".{name}."
+    while time.monotonic() < end and proc.poll() is None:
+        if any(f.startswith(prefix) and f.endswith(".tmp") for f in os.listdir(folder)):
+            if extra:
+                time.sleep(extra)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            return True
+        time.sleep(0.0002)
+    proc.kill()
+    proc.wait()
+    return False
+
+
+@pytest.fixture(scope="module")
+def big_track(tmp_path_factory):
+    d = tmp_path_factory.mktemp("kill")
+    rng = np.random.default_rng(0)
+    swing = js.sample_cone(8_000, 80, rng=rng)
+    twist = np.column_stack([np.sin(rng.uniform(-0.5, 0.5, 8_000)), np.zeros((8_000, 2))])
+    twist = np.column_stack([twist, np.sqrt(1 - twist[:, 0] ** 2)])
+    q = js.quat.multiply(swing, twist)
+    np.save(d / "track.npy", q)
+    return d
+
+
+def check_old_or_complete(path, old_bytes):
+    data = path.read_bytes()
+    if data == old_bytes:
+        return "old"
+    js.load_model(path)  # complete, or this raises
+    return "new"
+
+
+def test_killing_fit_motion_mid_write_keeps_the_old_model(big_track, tmp_path):
+    out = tmp_path / "model.json"
+    js.LearnedConstraint(3, 3, random_state=0, k=4).fit(js.sample_cone(30, 60, rng=1)).save(out)
+    old = out.read_bytes()
+    seen = 0
+    outcomes = []
+    for i, extra in enumerate([0.0, 0.0, 0.002, 0.01, 0.03]):
+        p = start("fit-motion", big_track / "track.npy", "--axis", "1,0,0", "--margin", "1", "--rows", "6",
+                  "--cols", "6", "--layers", "1", "--seed", i, "-q", "-o", out)
+        seen += kill_when_temp_appears(p, tmp_path, "model.json", extra=extra)
+        outcomes.append(check_old_or_complete(out, old))
+    assert seen >= 3, f"the kill landed during the write only {seen} times"
+    # Let one run finish: then the new model is complete and loads.
+    r = subprocess.run([sys.executable, "-m", "jointsom", "fit-motion", big_track / "track.npy", "--axis", "1,0,0",
+                        "--margin", "1", "--rows", "6", "--cols", "6", "--layers", "1", "-q", "-o", out])
+    assert r.returncode == 0
+    assert check_old_or_complete(out, old) == "new"
+    assert isinstance(js.load_model(out), js.LearnedConstraint)
+
+
+def test_killing_fit_at_random_moments_never_tears_the_model(big_track, tmp_path):
+    out = tmp_path / "som.json"
+    js.QuaternionSOM(3, 3, random_state=0).fit(js.sample_cone(30, 60, rng=1)).save(out)
+    old = out.read_bytes()
+    rng = random.Random(1)
+    for i in range(6):
+        p = start("fit", big_track / "track.npy", "--rows", 12, "--cols", 12, "--max-epochs", 3, "--seed", i,
+                  "-q", "-o", out)
+        if i % 2:
+            kill_when_temp_appears(p, tmp_path, "som.json")
+        else:
+            time.sleep(rng.uniform(0.3, 2.0))
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+        check_old_or_complete(out, old)
+
+
+def test_killed_experiment_resumes_to_the_uninterrupted_rows(tmp_path):
+    ref = tmp_path / "ref"
+    r = subprocess.run([sys.executable, "-m", "jointsom", "experiment", "fig2c", "--quick", "--out", ref, "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    run = tmp_path / "run"
+    p = start("experiment", "fig2c", "--quick", "--out", run, "-q")
+    time.sleep(6.0)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    rows = CsvLog(run / "results.csv", RESULT_FIELDS).read_rows()  # a torn last line is dropped, not an error
+    assert len(rows) < len(CsvLog(ref / "results.csv", RESULT_FIELDS).read_rows())
+    for f in ("report.md", "report.html"):
+        assert not (run / f).exists() or (run / f).read_text().endswith("\n")
+    r = subprocess.run([sys.executable, "-m", "jointsom", "experiment", "fig2c", "--quick", "--out", run, "--resume", "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    key = lambda row: tuple(row[k] for k in RESULT_FIELDS if k not in ("seconds", "started"))  # noqa: E731
+    got = sorted(key(x) for x in CsvLog(run / "results.csv", RESULT_FIELDS).read_rows())
+    want = sorted(key(x) for x in CsvLog(ref / "results.csv", RESULT_FIELDS).read_rows())
+    assert got == want

@@ -200,6 +200,8 @@ def model_plot(path, model, *, title="learned region", twists=24, grid=91):
         ax.plot(px[line], py[line], lw=0.4, c="tab:blue", alpha=0.5)
     ax.scatter(px, py, s=3, c="tab:blue", label="prototypes")
     gx, gy, ok = reachable_directions(model, axis, grid=grid, twists=twists)
+    ax.contourf(gx, gy, ok.astype(float), levels=[0.5, 1.5], colors=["#fcd5ce"], alpha=0.7, zorder=0)
+    ax.fill([], [], c="#fcd5ce", label="valid limb directions")
     cs = ax.contour(gx, gy, ok.astype(float), levels=[0.5], colors="tab:red", linewidths=1.3)
     ax.plot([], [], c="tab:red", label=f"learned boundary (some of {twists} twists valid)")
     ring = np.linspace(0, 2 * np.pi, 200)

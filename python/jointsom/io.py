@@ -15,6 +15,7 @@ import json
 import math
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +100,11 @@ def read_quaternions(path, *, scalar_first: bool = False) -> np.ndarray:
     suffix = path.suffix.lower()
     if suffix == ".npy":
         try:
-            arr = np.load(path, allow_pickle=False)
+            with warnings.catch_warnings():
+                # numpy's header parser warns on garbled literals before failing.
+                warnings.simplefilter("ignore", SyntaxWarning)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                arr = np.load(path, allow_pickle=False)
         except OSError:
             raise
         except Exception as exc:  # numpy's header parser raises many kinds (ValueError, SyntaxError, EOFError...)

@@ -44,6 +44,8 @@ pub struct TileIndex {
     r: Vec<f64>,
     /// The largest radius.
     r_max: f64,
+    /// `|c|^2` of each centre (padding: +inf).
+    cn: Vec<f64>,
     /// Offsets of each tile's (padded) run of members.
     start: Vec<usize>,
     mx: Vec<f64>,
@@ -86,6 +88,7 @@ impl TileIndex {
             cw: vec![f64::INFINITY; padded],
             r: vec![0.0; padded],
             r_max: 0.0,
+            cn: vec![f64::INFINITY; padded],
             start: Vec::with_capacity(tiles + 1),
             mx: Vec::new(),
             my: Vec::new(),
@@ -124,6 +127,7 @@ impl TileIndex {
             (ix.cx[t], ix.cy[t], ix.cz[t], ix.cw[t]) = (cx, cy, cz, cw);
             ix.r[t] = r * (1.0 + MARGIN) + f64::MIN_POSITIVE;
             ix.r_max = ix.r_max.max(ix.r[t]);
+            ix.cn[t] = cx * cx + cy * cy + cz * cz + cw * cw;
         }
         ix.start.push(ix.mx.len());
         Some(ix)
@@ -195,8 +199,53 @@ impl TileIndex {
         };
         let mut best_p = (usize::MAX, f64::INFINITY);
         let mut best_n = (usize::MAX, f64::INFINITY);
-        let (tp, dmin_p) = nearest_tile(q, sp);
-        let (tn, dmin_n) = if nearest { nearest_tile(neg, sn) } else { (usize::MAX, f64::INFINITY) };
+        let ((tp, dmin_p), (tn, dmin_n)) = if nearest {
+            // Both signs in one pass: |c -+ q|^2 = |c|^2 + |q|^2 -+ 2 c.q.
+            // These only prune and order tiles; their rounding (about
+            // 1e-15 M^2) is far below the margins.
+            let qq = _mm512_set1_pd(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+            let two = _mm512_set1_pd(2.0);
+            let (mut mp, mut mn) = (_mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(f64::INFINITY));
+            let mut o = 0;
+            while o < padded {
+                // SAFETY: o + 8 <= padded = every centre column's length.
+                let dot = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(self.cx.as_ptr().add(o)),
+                    _mm512_set1_pd(q[0]),
+                    _mm512_fmadd_pd(
+                        _mm512_loadu_pd(self.cy.as_ptr().add(o)),
+                        _mm512_set1_pd(q[1]),
+                        _mm512_fmadd_pd(
+                            _mm512_loadu_pd(self.cz.as_ptr().add(o)),
+                            _mm512_set1_pd(q[2]),
+                            _mm512_mul_pd(_mm512_loadu_pd(self.cw.as_ptr().add(o)), _mm512_set1_pd(q[3])),
+                        ),
+                    ),
+                );
+                let a = _mm512_add_pd(_mm512_loadu_pd(self.cn.as_ptr().add(o)), qq);
+                let dpv = _mm512_fnmadd_pd(two, dot, a);
+                let dnv = _mm512_fmadd_pd(two, dot, a);
+                _mm512_storeu_pd(sp.add(o), dpv);
+                _mm512_storeu_pd(sn.add(o), dnv);
+                mp = _mm512_min_pd(mp, dpv);
+                mn = _mm512_min_pd(mn, dnv);
+                o += LANES;
+            }
+            let first = |out: *const f64, mn: f64| {
+                let mut o = 0;
+                while o < padded {
+                    let k = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(_mm512_loadu_pd(out.add(o)), _mm512_set1_pd(mn));
+                    if k != 0 {
+                        return (o + k.trailing_zeros() as usize, mn);
+                    }
+                    o += LANES;
+                }
+                (0, mn)
+            };
+            (first(sp, _mm512_reduce_min_pd(mp)), first(sn, _mm512_reduce_min_pd(mn)))
+        } else {
+            (nearest_tile(q, sp), (usize::MAX, f64::INFINITY))
+        };
         let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
         let reach_of = |b: f64| (b + MARGIN * m * m).sqrt() * (1.0 + MARGIN);
         // The sign whose nearest centre is nearer first; the other sign is

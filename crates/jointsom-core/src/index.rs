@@ -205,6 +205,7 @@ impl TileIndex {
             // 1e-15 M^2) is far below the margins.
             let qq = _mm512_set1_pd(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
             let two = _mm512_set1_pd(2.0);
+            let inf = _mm512_set1_pd(f64::INFINITY);
             let (mut mp, mut mn) = (_mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(f64::INFINITY));
             let mut o = 0;
             while o < padded {
@@ -223,8 +224,10 @@ impl TileIndex {
                     ),
                 );
                 let a = _mm512_add_pd(_mm512_loadu_pd(self.cn.as_ptr().add(o)), qq);
-                let dpv = _mm512_fnmadd_pd(two, dot, a);
-                let dnv = _mm512_fmadd_pd(two, dot, a);
+                // Padding tiles (infinite centres; inf * 0 is NaN): +inf.
+                let pad = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, inf);
+                let dpv = _mm512_mask_blend_pd(pad, _mm512_fnmadd_pd(two, dot, a), inf);
+                let dnv = _mm512_mask_blend_pd(pad, _mm512_fmadd_pd(two, dot, a), inf);
                 _mm512_storeu_pd(sp.add(o), dpv);
                 _mm512_storeu_pd(sn.add(o), dnv);
                 mp = _mm512_min_pd(mp, dpv);

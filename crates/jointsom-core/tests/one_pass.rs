@@ -109,6 +109,30 @@ fn the_tile_index_answers_trained_maps_and_agrees() {
 }
 
 #[test]
+fn the_tile_index_answers_maps_with_padded_tiles() {
+    // 50 x 50 gives 13 x 13 = 169 tiles, padded to 176: padding must not
+    // poison the nearest-sign pass (it once made every query fall back).
+    use jointsom_core::index::TileIndex;
+    use jointsom_core::kernels::Weights;
+    let data = spiral_cap(3000, 90f64.to_radians());
+    let p = SomParams { lattice: Lattice::grid(50, 50), max_epochs: 60, ..SomParams::default() };
+    let (som, _) = train(&p, &data, 1, &mut |_| true).unwrap();
+    let w = som.prototypes();
+    let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
+    let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
+    let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
+    assert!(ix.tiles() % 8 != 0);
+    let answered = data.iter().filter(|q| ix.winner(q.to_array(), true).is_some()).count();
+    assert!(answered * 10 > data.len() * 9, "{answered} of {}", data.len());
+    for q in &data[..500] {
+        if let Some((i, d, f)) = ix.winner(q.to_array(), true) {
+            let b = som.winner_two_pass(*q, SignMode::Nearest);
+            assert_eq!((i as u32, d.to_bits(), f), (b.index, b.dist2.to_bits(), b.flipped));
+        }
+    }
+}
+
+#[test]
 fn every_kernel_gives_the_same_winners() {
     let mut rng = Pcg64Mcg::seed_from_u64(6);
     for mut som in maps() {

@@ -246,26 +246,50 @@ pub fn argmin_sq_dist_screened(
     }
 }
 
-/// Moves one run of nodes towards `x` by `lr`: for each of the four
-/// columns, `w[i] += lr * (x_c - w[i])` and `f[i] = w[i] as f32`, for every
-/// `i` of the slices. The arithmetic is the scalar one lane by lane (no
-/// fused multiply-add), so every kernel leaves bit-identical weights.
+/// Moves a box of nodes towards `x` by `lr`: for each of `rows` runs of
+/// `len` nodes starting at `start + r * stride`, and each of the four
+/// columns, `w[i] += lr * (x_c - w[i])` and `f[i] = w[i] as f32`. The
+/// arithmetic is the scalar one lane by lane (no fused multiply-add), so
+/// every kernel leaves bit-identical weights. One call moves a whole
+/// lattice neighbourhood (one layer of it), so the vector code keeps its
+/// constants in registers across the rows and writes each row's f32 copy
+/// with one store per 16 nodes.
 ///
 /// # Panics
-/// If the eight slices differ in length.
+/// If the eight slices differ in length, or the box reaches past them.
 #[inline]
-pub fn nudge(kernel: Kernel, w: [&mut [f64]; 4], f: [&mut [f32]; 4], x: [f64; 4], lr: f64) {
+#[allow(clippy::too_many_arguments)]
+pub fn nudge_box(
+    kernel: Kernel,
+    w: [&mut [f64]; 4],
+    f: [&mut [f32]; 4],
+    x: [f64; 4],
+    lr: f64,
+    start: usize,
+    stride: usize,
+    rows: usize,
+    len: usize,
+) {
     let n = w[0].len();
     assert!(w.iter().all(|c| c.len() == n) && f.iter().all(|c| c.len() == n), "columns differ in length");
+    if rows == 0 || len == 0 {
+        return;
+    }
+    let last = (rows - 1).checked_mul(stride).and_then(|v| v.checked_add(start)).and_then(|v| v.checked_add(len));
+    assert!(last.is_some_and(|e| e <= n), "the box reaches past the columns");
     match kernel {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: these kernels exist only where AVX-512F was detected.
-        Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_avx512(w, f, x, lr) },
+        // SAFETY: these kernels exist only where AVX-512F was detected;
+        // the box was checked to lie inside every column.
+        Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, x, lr, start, stride, rows, len) },
         _ => {
             for ((w, f), xc) in w.into_iter().zip(f).zip(x) {
-                for (wi, fi) in w.iter_mut().zip(f.iter_mut()) {
-                    *wi += lr * (xc - *wi);
-                    *fi = *wi as f32;
+                for r in 0..rows {
+                    let o = start + r * stride;
+                    for (wi, fi) in w[o..o + len].iter_mut().zip(f[o..o + len].iter_mut()) {
+                        *wi += lr * (xc - *wi);
+                        *fi = *wi as f32;
+                    }
                 }
             }
         }
@@ -274,22 +298,45 @@ pub fn nudge(kernel: Kernel, w: [&mut [f64]; 4], f: [&mut [f32]; 4], x: [f64; 4]
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn nudge_avx512(w: [&mut [f64]; 4], f: [&mut [f32]; 4], x: [f64; 4], lr: f64) {
+#[allow(clippy::too_many_arguments)]
+unsafe fn nudge_box_avx512(
+    w: [&mut [f64]; 4],
+    f: [&mut [f32]; 4],
+    x: [f64; 4],
+    lr: f64,
+    start: usize,
+    stride: usize,
+    rows: usize,
+    len: usize,
+) {
     use std::arch::x86_64::*;
-    let n = w[0].len();
     let lv = _mm512_set1_pd(lr);
     for ((w, f), xc) in w.into_iter().zip(f).zip(x) {
         let xv = _mm512_set1_pd(xc);
-        let mut o = 0;
-        while o < n {
-            let k: u8 = if n - o >= 8 { 0xFF } else { (1u8 << (n - o)) - 1 };
-            // SAFETY: lanes at or past n are masked off (no access).
-            let wv = _mm512_maskz_loadu_pd(k, w.as_ptr().add(o));
-            let nv = _mm512_add_pd(wv, _mm512_mul_pd(lv, _mm512_sub_pd(xv, wv)));
-            _mm512_mask_storeu_pd(w.as_mut_ptr().add(o), k, nv);
-            let nf = _mm512_castps256_ps512(_mm512_cvtpd_ps(nv));
-            _mm512_mask_storeu_ps(f.as_mut_ptr().add(o), k as u16, nf);
-            o += 8;
+        let (wp, fp) = (w.as_mut_ptr(), f.as_mut_ptr());
+        for r in 0..rows {
+            let row = start + r * stride;
+            let mut o = 0;
+            while o < len {
+                let m = len - o;
+                let k: u16 = if m >= 16 { 0xFFFF } else { (1u16 << m) - 1 };
+                let (klo, khi) = (k as u8, (k >> 8) as u8);
+                // SAFETY: lanes at or past `len` are masked off; the box
+                // lies inside the columns (checked by the caller).
+                let p = wp.add(row + o);
+                let a = _mm512_maskz_loadu_pd(klo, p);
+                let b = _mm512_maskz_loadu_pd(khi, p.add(8));
+                let a = _mm512_add_pd(a, _mm512_mul_pd(lv, _mm512_sub_pd(xv, a)));
+                let b = _mm512_add_pd(b, _mm512_mul_pd(lv, _mm512_sub_pd(xv, b)));
+                _mm512_mask_storeu_pd(p, klo, a);
+                _mm512_mask_storeu_pd(p.add(8), khi, b);
+                let ab = _mm512_insertf64x4::<1>(
+                    _mm512_castps_pd(_mm512_castps256_ps512(_mm512_cvtpd_ps(a))),
+                    _mm256_castps_pd(_mm512_cvtpd_ps(b)),
+                );
+                _mm512_mask_storeu_ps(fp.add(row + o), k, _mm512_castpd_ps(ab));
+                o += 16;
+            }
         }
     }
 }
@@ -361,7 +408,9 @@ const SCREEN_ROUND_UP: f64 = 1.000_000_953_674_316_4;
 /// candidates `{i : d32(i) <= m32 + T}` contain `i*` whenever `T >= 2E =
 /// 258 uM^2`. We take `T = 2048 uM^2 = 2^-13 M^2`, a safety factor of ~7.9
 /// that also covers the `O(u^2)` terms, the rounding of `M^2` and the
-/// underflow terms. (The blocked kernels form `m32 + T` in f64 and round
+/// underflow terms. (The AVX-512 keyed screen adds the squares with fused
+/// multiply-adds: one rounding of `a^2 + s` instead of two, which can only
+/// shrink the error, so the same bound holds.) (The blocked kernels form `m32 + T` in f64 and round
 /// it up by `1 + 2^-20` before its conversion to f32; the keyed ones see
 /// `key_threshold`.) Re-measuring every candidate exactly and keeping the
 /// smallest (lowest index on ties) gives `i*` and `d64(i*)`, as the scalar
@@ -968,12 +1017,12 @@ unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64
         let dy = _mm512_sub_ps(_mm512_loadu_ps(s.y.as_ptr().add(o)), qy);
         let dz = _mm512_sub_ps(_mm512_loadu_ps(s.z.as_ptr().add(o)), qz);
         let dw = _mm512_sub_ps(_mm512_loadu_ps(s.w.as_ptr().add(o)), qw);
-        let d = _mm512_add_ps(
-            _mm512_add_ps(
-                _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-                _mm512_mul_ps(dz, dz),
-            ),
-            _mm512_mul_ps(dw, dw),
+        // Fused: each square is added with one rounding instead of two,
+        // so the error stays inside the bound of `screen_slack`.
+        let d = _mm512_fmadd_ps(
+            dw,
+            dw,
+            _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx))),
         );
         // (d & keep) | idx
         _mm512_ternarylogic_epi32::<0xEA>(_mm512_castps_si512(d), keep, idx)
@@ -1040,10 +1089,42 @@ unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64
         let none = _mm512_set1_epi64(-1);
         let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
         let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+        if keep_keys {
+            // The blocks holding candidates, listed without a branch per
+            // block (which ones hold candidates is data-dependent and
+            // mispredicted often, ties spanning lattice patches), then
+            // measured with both halves always computed.
+            let mut list = MaybeUninit::<[(u16, u16); SCRATCH_KEYS / 16]>::uninit();
+            let lp = list.as_mut_ptr().cast::<(u16, u16)>();
+            let mut cnt = 0usize;
+            let mut o = 0;
+            while o < body {
+                let c = _mm512_cmple_epu32_mask(_mm512_load_si512(sp.add(o).cast()), tkv);
+                // SAFETY: cnt <= o / 16 < SCRATCH_KEYS / 16.
+                lp.add(cnt).write(((o / 16) as u16, c));
+                cnt += usize::from(c != 0);
+                o += 16;
+            }
+            for e in 0..cnt {
+                // SAFETY: entries below cnt were written above.
+                let (blk, c) = lp.add(e).read();
+                let o = blk as usize * 16;
+                let (lo, hi) = (c as u8, (c >> 8) as u8);
+                let d = dist(o);
+                let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lo, d, b0);
+                b0 = _mm512_mask_blend_pd(lt, b0, d);
+                i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+                let d = dist(o + 8);
+                let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(hi, d, b1);
+                b1 = _mm512_mask_blend_pd(lt, b1, d);
+                i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64 + 8)));
+            }
+            return scalar(*w, q, body, merge_two_avx512(b0, b1, i0, i1));
+        }
         let mut idx = iota;
         let mut o = 0;
         while o < body {
-            let k = if keep_keys { _mm512_load_si512(sp.add(o).cast()) } else { key(o, idx) };
+            let k = key(o, idx);
             let c = _mm512_cmple_epu32_mask(k, tkv);
             if c != 0 {
                 let (lo, hi) = (c as u8, (c >> 8) as u8);
@@ -1580,6 +1661,59 @@ mod tests {
                 c.check([0.0; 4], "all non-finite");
             }
         }
+    }
+
+    #[test]
+    fn nudge_box_moves_exactly_the_box_in_every_kernel() {
+        // Boxes of every width (1 to 37, across 16-lane blocks) at every
+        // offset; lanes outside the box must keep their bits and the f32
+        // copies must be the rounded f64 values.
+        let mut s = 11u64;
+        let n = 64;
+        for len in 1..=37usize {
+            for rows in [1usize, 2, 3] {
+                let stride = len + (len % 5);
+                for start in 0..n {
+                    if start + (rows - 1) * stride + len > n {
+                        break;
+                    }
+                    let init: [Vec<f64>; 4] = [0, 1, 2, 3].map(|_| (0..n).map(|_| lcg(&mut s)).collect());
+                    let x = [0, 1, 2, 3].map(|_| lcg(&mut s));
+                    let lr = [1.0, 0.5, 0.02, 0.37][len % 4];
+                    let mut want = init.clone();
+                    for (c, col) in want.iter_mut().enumerate() {
+                        for r in 0..rows {
+                            for v in &mut col[start + r * stride..start + r * stride + len] {
+                                *v += lr * (x[c] - *v);
+                            }
+                        }
+                    }
+                    for k in Kernel::available() {
+                        let mut w: [Column<f64>; 4] = init.clone().map(|v| Column::padded(v, n, 0.0));
+                        let mut f: [Column<f32>; 4] = init.clone().map(|v| Column::padded(v.iter().map(|&c| c as f32), n, 0.0));
+                        let [w0, w1, w2, w3] = &mut w;
+                        let [f0, f1, f2, f3] = &mut f;
+                        nudge_box(k, [&mut w0[..], &mut w1[..], &mut w2[..], &mut w3[..]], [&mut f0[..], &mut f1[..], &mut f2[..], &mut f3[..]], x, lr, start, stride, rows, len);
+                        for c in 0..4 {
+                            let got: Vec<u64> = w[c].iter().map(|v| v.to_bits()).collect();
+                            let exp: Vec<u64> = want[c].iter().map(|v| v.to_bits()).collect();
+                            assert_eq!(got, exp, "kernel {} len {len} rows {rows} start {start}", k.name());
+                            assert!(w[c].iter().zip(f[c].iter()).all(|(a, b)| (*a as f32).to_bits() == b.to_bits()));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "reaches past")]
+    fn nudge_box_outside_the_columns_panics() {
+        let mut w = [0, 1, 2, 3].map(|_| vec![0.0f64; 16]);
+        let mut f = [0, 1, 2, 3].map(|_| vec![0.0f32; 16]);
+        let [w0, w1, w2, w3] = &mut w;
+        let [f0, f1, f2, f3] = &mut f;
+        nudge_box(Kernel::Scalar, [w0, w1, w2, w3], [f0, f1, f2, f3], [0.0; 4], 0.5, 10, 4, 2, 3);
     }
 
     #[test]

@@ -19,7 +19,7 @@
 //! it. Queries choose with [`SignMode`] how to treat that.
 
 use crate::error::{invalid, Error, Result};
-use crate::kernels::{argmin_sq_dist_screened, nudge, Column, Kernel, Weights, Weights32};
+use crate::kernels::{argmin_sq_dist_screened, nudge_box, Column, Kernel, Weights, Weights32};
 use crate::quat::{check_all, Quat};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -628,29 +628,11 @@ impl Som {
         Ok(bad as f64 / qs.len() as f64)
     }
 
-    /// Moves nodes `span` towards `x` by `lr`, `w += lr * (x - w)`, and
-    /// refreshes their f32 copies.
-    #[inline(always)]
-    fn move_span(&mut self, span: std::ops::Range<usize>, x: Quat, lr: f64) {
-        let w = [
-            &mut self.wx[span.clone()],
-            &mut self.wy[span.clone()],
-            &mut self.wz[span.clone()],
-            &mut self.ww[span.clone()],
-        ];
-        let f = [
-            &mut self.fx[span.clone()],
-            &mut self.fy[span.clone()],
-            &mut self.fz[span.clone()],
-            &mut self.fw[span],
-        ];
-        nudge(self.kernel, w, f, x.to_array(), lr);
-    }
-
-    /// One pattern presentation: find the winner, move its neighbourhood.
+    /// One pattern presentation: find the winner, move its neighbourhood
+    /// (`boxes[winner]`, or only the winner when `boxes` is empty).
     /// Returns the winner.
     #[inline]
-    fn present(&mut self, x: Quat, lr: f64, radius: usize) -> usize {
+    fn present(&mut self, x: Quat, lr: f64, boxes: &[NodeBox]) -> usize {
         if self.norms.get().is_some() || self.tiles.get().is_some() || self.units.get().is_some() {
             self.norms = std::sync::OnceLock::new();
             self.tiles = std::sync::OnceLock::new();
@@ -669,9 +651,8 @@ impl Som {
         debug_assert!((0.0..=1.0).contains(&lr));
         let xm = x.x.abs().max(x.y.abs()).max(x.z.abs().max(x.w.abs()));
         self.max_abs = self.max_abs.max(xm) * (1.0 + 4.0 * f64::EPSILON);
-        if radius == 0 {
-            // Winner only (most epochs): skip the lattice arithmetic, whose
-            // integer divisions cost as much as a small map's search.
+        let Some(b) = boxes.get(win) else {
+            // Winner only (most epochs).
             self.wx[win] += lr * (x.x - self.wx[win]);
             self.wy[win] += lr * (x.y - self.wy[win]);
             self.wz[win] += lr * (x.z - self.wz[win]);
@@ -679,20 +660,49 @@ impl Som {
             (self.fx[win], self.fy[win]) = (self.wx[win] as f32, self.wy[win] as f32);
             (self.fz[win], self.fw[win]) = (self.wz[win] as f32, self.ww[win] as f32);
             return win;
-        }
-        let l = self.lattice;
-        let (r0, c0, l0) = l.coords(win);
-        let rows = r0.saturating_sub(radius)..=(r0 + radius).min(l.rows - 1);
-        let cols = c0.saturating_sub(radius)..=(c0 + radius).min(l.cols - 1);
-        let layers = l0.saturating_sub(radius)..=(l0 + radius).min(l.layers - 1);
-        for li in layers {
-            for ri in rows.clone() {
-                let base = (li * l.rows + ri) * l.cols;
-                self.move_span((base + *cols.start())..(base + *cols.end() + 1), x, lr);
-            }
+        };
+        let layer = self.lattice.rows * self.lattice.cols;
+        for li in 0..b.layers as usize {
+            let w = [&mut self.wx[..], &mut self.wy[..], &mut self.wz[..], &mut self.ww[..]];
+            let f = [&mut self.fx[..], &mut self.fy[..], &mut self.fz[..], &mut self.fw[..]];
+            let start = b.start as usize + li * layer;
+            nudge_box(self.kernel, w, f, x.to_array(), lr, start, self.lattice.cols, b.rows as usize, b.cols as usize);
         }
         win
     }
+}
+
+/// The lattice neighbourhood of one node within some radius, clipped to
+/// the lattice: `layers` layers of `rows` runs of `cols` nodes, the first
+/// starting at node `start`. Tabulated per node for each radius in use, so
+/// a presentation does no integer division on its critical path.
+#[derive(Clone, Copy, Debug)]
+struct NodeBox {
+    start: u32,
+    rows: u32,
+    cols: u32,
+    layers: u32,
+}
+
+/// Every node's neighbourhood box for `radius` (empty for radius 0).
+fn node_boxes(l: Lattice, radius: usize) -> Vec<NodeBox> {
+    if radius == 0 {
+        return Vec::new();
+    }
+    (0..l.len())
+        .map(|i| {
+            let (r0, c0, l0) = l.coords(i);
+            let (r1, c1, k1) = (r0.saturating_sub(radius), c0.saturating_sub(radius), l0.saturating_sub(radius));
+            let (r2, c2, k2) = ((r0 + radius).min(l.rows - 1), (c0 + radius).min(l.cols - 1), (l0 + radius).min(l.layers - 1));
+            // Node counts fit u32 (checked by `Lattice::check`).
+            NodeBox {
+                start: ((k1 * l.rows + r1) * l.cols + c1) as u32,
+                rows: (r2 - r1 + 1) as u32,
+                cols: (c2 - c1 + 1) as u32,
+                layers: (k2 - k1 + 1) as u32,
+            }
+        })
+        .collect()
 }
 
 /// Trains a map on `data` with the paper's protocol (see the module docs).
@@ -757,14 +767,18 @@ pub fn train_with_kernel(
     let mut winners = vec![u32::MAX; n];
     let mut summary = TrainSummary { n_epochs: 0, converged: false, changed_last: n, winners: Vec::new() };
 
+    let mut boxes: (usize, Vec<NodeBox>) = (0, Vec::new());
     for t in 0..params.max_epochs {
         let lr = params.schedule.learning_rate(t);
         let radius = params.schedule.neighbourhood(t);
+        if radius != boxes.0 {
+            boxes = (radius, node_boxes(params.lattice, radius));
+        }
         rng.next_order(&mut order);
         let mut changed = 0usize;
         for &p in &order {
             let p = p as usize;
-            let win = som.present(data[p], lr, radius) as u32;
+            let win = som.present(data[p], lr, &boxes.1) as u32;
             changed += usize::from(winners[p] != win);
             winners[p] = win;
         }

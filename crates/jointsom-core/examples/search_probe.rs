@@ -34,6 +34,7 @@ fn main() {
         assert_eq!(acc, acc2);
         let protos = som.prototypes();
         let (mut exact, mut near, mut runs) = (0usize, 0usize, 0usize);
+        let (mut one, mut two) = (0usize, 0usize);
         for q in data.iter().take(1000) {
             let d: Vec<f64> = protos.iter().map(|p| { let a = p.to_array(); let b = q.to_array(); (0..4).map(|k| (a[k]-b[k])*(a[k]-b[k])).sum::<f64>() }).collect();
             let m = d.iter().cloned().fold(f64::INFINITY, f64::min);
@@ -42,8 +43,12 @@ fn main() {
             let mut r = 0; let mut last = [f64::NAN;4];
             for (i, p) in protos.iter().enumerate() { if d[i] <= m + 1.2e-4 { if p.to_array() != last { r += 1; last = p.to_array(); } } }
             runs += r;
+            let mut lanes = [0usize; 16];
+            for i in 0..d.len() { if d[i] <= m + 1.2e-4 { lanes[i % 16] += 1; } }
+            let mx = *lanes.iter().max().unwrap();
+            if mx <= 1 { one += 1; } else if mx <= 2 { two += 1; }
         }
-        println!("  per query: {:.1} exact ties, {:.1} within T, {:.1} distinct-weight runs", exact as f64/1000.0, near as f64/1000.0, runs as f64/1000.0);
+        println!("  per query: {:.1} exact ties, {:.1} within T, {:.1} distinct-weight runs; max per lane 1: {one}, 2: {two} of 1000", exact as f64/1000.0, near as f64/1000.0, runs as f64/1000.0);
         println!(
             "after {epochs} epochs: {:.1} ns per strict search, {:.1} ns by the dot screen",
             best / data.len() as f64 * 1e9,

@@ -13,9 +13,26 @@ use crate::quat::Vec3;
 /// Relative tolerance of the optimality test.
 const EPS: f64 = 1e-12;
 
+/// Largest corral: in 3-D at most four affinely independent points, and
+/// one more while a new point is being tried.
+const CORRAL: usize = 5;
+
 /// The point of `conv(points)` nearest the origin, and its weights as
 /// `(index, weight)` pairs (weights sum to 1). `None` for no points.
 pub fn min_norm_point(points: &[Vec3]) -> Option<(Vec3, Vec<(usize, f64)>)> {
+    let (x, corral, lambda, m) = wolfe(points)?;
+    Some((x, corral[..m].iter().copied().zip(lambda[..m].iter().copied()).collect()))
+}
+
+/// [`min_norm_point`] without the weights, allocating nothing (the same
+/// arithmetic, so the same point bit for bit).
+pub fn min_norm(points: &[Vec3]) -> Option<Vec3> {
+    wolfe(points).map(|r| r.0)
+}
+
+/// Wolfe's algorithm on fixed-size corrals: the point, the corral's point
+/// indices and weights, and the corral's size.
+fn wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize)> {
     if points.is_empty() {
         return None;
     }
@@ -23,56 +40,64 @@ pub fn min_norm_point(points: &[Vec3]) -> Option<(Vec3, Vec<(usize, f64)>)> {
     let first = (0..points.len())
         .min_by(|&a, &b| points[a].norm_squared().total_cmp(&points[b].norm_squared()))
         .expect("non-empty");
-    let mut corral: Vec<usize> = vec![first];
-    let mut lambda: Vec<f64> = vec![1.0];
+    let mut corral = [0usize; CORRAL];
+    let mut lambda = [0.0f64; CORRAL];
+    corral[0] = first;
+    lambda[0] = 1.0;
+    let mut m = 1;
     let mut x = points[first];
     for _major in 0..(10 * points.len() + 10) {
         // The point most opposed to x; stop when none improves.
-        let (j, xj) = (0..points.len())
-            .map(|i| (i, x.dot(points[i])))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("non-empty");
-        if xj >= x.norm_squared() - EPS * scale || corral.contains(&j) {
+        // (A plain loop; the same first minimum under `total_cmp`.)
+        let (mut j, mut xj) = (0, x.dot(points[0]));
+        for (i, p) in points.iter().enumerate().skip(1) {
+            let d = x.dot(*p);
+            if d.total_cmp(&xj) == std::cmp::Ordering::Less {
+                (j, xj) = (i, d);
+            }
+        }
+        if xj >= x.norm_squared() - EPS * scale || corral[..m].contains(&j) || m == CORRAL {
             break;
         }
-        corral.push(j);
-        lambda.push(0.0);
+        corral[m] = j;
+        lambda[m] = 0.0;
+        m += 1;
         for _minor in 0..8 {
-            let Some(alpha) = affine_min(points, &corral) else {
+            let Some(alpha) = affine_min(points, &corral[..m]) else {
                 // Numerically dependent corral: drop the newest point.
-                corral.pop();
-                lambda.pop();
+                m -= 1;
                 break;
             };
-            if alpha.iter().all(|&a| a > EPS) {
+            if alpha[..m].iter().all(|&a| a > EPS) {
                 lambda = alpha;
                 break;
             }
             // Move from lambda towards alpha until a weight hits zero.
             let mut theta = 1.0f64;
-            for (l, a) in lambda.iter().zip(&alpha) {
+            for (l, a) in lambda[..m].iter().zip(&alpha[..m]) {
                 if *a <= EPS && l - a > 0.0 {
                     theta = theta.min(l / (l - a));
                 }
             }
-            for (l, a) in lambda.iter_mut().zip(&alpha) {
+            for (l, a) in lambda[..m].iter_mut().zip(&alpha[..m]) {
                 *l = theta * a + (1.0 - theta) * *l;
             }
             let mut k = 0;
-            while k < corral.len() {
+            while k < m {
                 if lambda[k] <= EPS {
-                    corral.remove(k);
-                    lambda.remove(k);
+                    corral.copy_within(k + 1..m, k);
+                    lambda.copy_within(k + 1..m, k);
+                    m -= 1;
                 } else {
                     k += 1;
                 }
             }
-            let total: f64 = lambda.iter().sum();
-            lambda.iter_mut().for_each(|l| *l /= total);
+            let total: f64 = lambda[..m].iter().sum();
+            lambda[..m].iter_mut().for_each(|l| *l /= total);
         }
-        x = combine(points, &corral, &lambda);
+        x = combine(points, &corral[..m], &lambda[..m]);
     }
-    Some((x, corral.into_iter().zip(lambda).collect()))
+    Some((x, corral, lambda, m))
 }
 
 fn combine(points: &[Vec3], idx: &[usize], w: &[f64]) -> Vec3 {
@@ -80,17 +105,26 @@ fn combine(points: &[Vec3], idx: &[usize], w: &[f64]) -> Vec3 {
 }
 
 /// Weights (summing to 1) of the min-norm point of the affine hull of the
-/// corral; `None` when the corral is numerically dependent.
-fn affine_min(points: &[Vec3], corral: &[usize]) -> Option<Vec<f64>> {
+/// corral; `None` when the corral is numerically dependent (or has more
+/// than four points, which in 3-D it always is).
+fn affine_min(points: &[Vec3], corral: &[usize]) -> Option<[f64; CORRAL]> {
     let m = corral.len();
+    let mut out = [0.0f64; CORRAL];
     if m == 1 {
-        return Some(vec![1.0]);
+        out[0] = 1.0;
+        return Some(out);
+    }
+    if m > 4 {
+        return None;
     }
     // Minimise |sum a_i p_i|^2 with sum a_i = 1: with p_i = p_0 + d_i,
     // solve the Gram system G b = -D^T p_0 for the m - 1 offsets.
     let p0 = points[corral[0]];
-    let d: Vec<Vec3> = corral[1..].iter().map(|&i| points[i] - p0).collect();
-    let n = d.len();
+    let mut d = [Vec3::default(); 3];
+    for (slot, &i) in d.iter_mut().zip(&corral[1..]) {
+        *slot = points[i] - p0;
+    }
+    let n = m - 1;
     let mut a = [[0.0f64; 4]; 3];
     for r in 0..n {
         for c in 0..n {
@@ -116,10 +150,12 @@ fn affine_min(points: &[Vec3], corral: &[usize]) -> Option<Vec<f64>> {
             }
         }
     }
-    let b: Vec<f64> = (0..n).map(|r| a[r][n] / a[r][r]).collect();
-    let mut out = Vec::with_capacity(m);
-    out.push(1.0 - b.iter().sum::<f64>());
-    out.extend(b);
+    let mut b = [0.0f64; 3];
+    for r in 0..n {
+        b[r] = a[r][n] / a[r][r];
+    }
+    out[0] = 1.0 - b[..n].iter().sum::<f64>();
+    out[1..m].copy_from_slice(&b[..n]);
     Some(out)
 }
 

@@ -1037,15 +1037,24 @@ unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64
     let sp = scratch.as_mut_ptr().cast::<u32>();
     let keep_keys = body <= SCRATCH_KEYS;
     let mut o = 0;
-    while o < body {
-        let k = key(o, idx);
-        if keep_keys {
+    // Two copies of the loop, so the scratch test is not in the loop.
+    if keep_keys {
+        while o < body {
+            let k = key(o, idx);
             _mm512_store_si512(sp.add(o).cast(), k);
+            m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            m1 = _mm512_min_epu32(m1, k);
+            idx = _mm512_add_epi32(idx, step);
+            o += 16;
         }
-        m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
-        m1 = _mm512_min_epu32(m1, k);
-        idx = _mm512_add_epi32(idx, step);
-        o += 16;
+    } else {
+        while o < body {
+            let k = key(o, idx);
+            m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            m1 = _mm512_min_epu32(m1, k);
+            idx = _mm512_add_epi32(idx, step);
+            o += 16;
+        }
     }
     // Smallest key, broadcast by a butterfly of 1-cycle integer minima.
     let v = _mm512_min_epu32(m1, _mm512_shuffle_i32x4::<0x4E>(m1, m1));
@@ -1318,15 +1327,24 @@ unsafe fn avx512_dot(
     let sp = scratch.as_mut_ptr().cast::<u32>();
     let keep_keys = body <= SCRATCH_KEYS;
     let mut o = 0;
-    while o < body {
-        let k = key(o, idx);
-        if keep_keys {
+    // Two copies of the loop, so the scratch test is not in the loop.
+    if keep_keys {
+        while o < body {
+            let k = key(o, idx);
             _mm512_store_si512(sp.add(o).cast(), k);
+            m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            m1 = _mm512_min_epu32(m1, k);
+            idx = _mm512_add_epi32(idx, step);
+            o += 16;
         }
-        m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
-        m1 = _mm512_min_epu32(m1, k);
-        idx = _mm512_add_epi32(idx, step);
-        o += 16;
+    } else {
+        while o < body {
+            let k = key(o, idx);
+            m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            m1 = _mm512_min_epu32(m1, k);
+            idx = _mm512_add_epi32(idx, step);
+            o += 16;
+        }
     }
     let k_min = _mm512_reduce_min_epu32(m1);
     let tk = key_threshold(k_min, bits, t32)?;

@@ -32,7 +32,7 @@
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
 
 use crate::error::{invalid, Error, Result};
-use crate::hull::min_norm_point;
+use crate::hull::{min_norm, min_norm_point};
 use crate::quat::{Quat, Vec3};
 use crate::som::{SignMode, Som};
 
@@ -125,6 +125,27 @@ pub struct LearnedConstraint {
     /// The samples again, grouped by node (node order, then sample index),
     /// as columns, so that a lattice row of nodes is one contiguous run.
     by_node: ByNode,
+    /// Per node, the largest chord `min(|w - s|, |w + s|)` from its weight
+    /// `w` to one of the samples of the nodes within `reach` of it (0 if
+    /// none), rounded up: with the winner's distance `D`, every candidate
+    /// sample of a query is at least `D - reach_radius[winner]` away.
+    reach_radius: Vec<f64>,
+    /// Node weights as columns, their squared norms and each node's own
+    /// chord radius (rounded up; see `reach_radius`), for pruning nodes
+    /// in the neighbour scan; `prune` is false when a sample is not unit
+    /// to 1e-12 (the bound assumes unit samples).
+    nodes: NodeBounds,
+}
+
+#[derive(Clone, Debug, Default)]
+struct NodeBounds {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    w: Vec<f64>,
+    norm2: Vec<f64>,
+    radius: Vec<f64>,
+    prune: bool,
 }
 
 /// Samples grouped by their node, as four columns plus original indices.
@@ -142,26 +163,46 @@ struct ByNode {
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
-    let worst = if out.len < k { (f64::INFINITY, u32::MAX) } else { out.keys[k - 1] };
+    let worst = if out.len < k { (f64::INFINITY, u32::MAX) } else { (out.keys[k - 1], out.index[k - 1]) };
     if !(key < worst.0 || (key == worst.0 && j < worst.1)) || Some(j) == skip {
         return;
     }
     let mut p = out.len.min(k - 1);
-    while p > 0 && (key < out.keys[p - 1].0 || (key == out.keys[p - 1].0 && j < out.keys[p - 1].1)) {
+    while p > 0 && (key < out.keys[p - 1] || (key == out.keys[p - 1] && j < out.index[p - 1])) {
         out.keys[p] = out.keys[p - 1];
+        out.index[p] = out.index[p - 1];
         p -= 1;
     }
-    out.keys[p] = (key, j);
+    out.keys[p] = key;
+    out.index[p] = j;
     out.len = (out.len + 1).min(k);
 }
 
 /// Most samples a local hull may use (`k` is capped here).
 pub const K_MAX: usize = 64;
 
-/// The `k` nearest candidates as `(-|q.s|, sample index)`, ascending.
+/// The `k` nearest candidates as keys `-|q.s|` and sample indices,
+/// ascending by `(key, index)`; slots past `len` hold `(+inf, u32::MAX)`.
 struct Nearest {
-    keys: [(f64, u32); K_MAX],
+    keys: [f64; K_MAX],
+    index: [u32; K_MAX],
     len: usize,
+}
+
+impl Nearest {
+    fn new() -> Self {
+        Nearest { keys: [f64::INFINITY; K_MAX], index: [u32::MAX; K_MAX], len: 0 }
+    }
+
+    /// The `k`-th key, or +inf while fewer are held.
+    #[inline(always)]
+    fn worst(&self, k: usize) -> f64 {
+        if self.len < k {
+            f64::INFINITY
+        } else {
+            self.keys[k - 1]
+        }
+    }
 }
 
 impl LearnedConstraint {
@@ -208,7 +249,10 @@ impl LearnedConstraint {
             boundary: Vec::new(),
             locality: f64::INFINITY,
             by_node,
+            reach_radius: Vec::new(),
+            nodes: NodeBounds::default(),
         };
+        c.reach_radius = c.reach_radii();
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
         let k = c.params.k;
@@ -283,6 +327,95 @@ impl LearnedConstraint {
         &self.samples
     }
 
+    /// [`Self::reach_radius`]: each node's own radius, then the largest
+    /// over its lattice box of `reach`.
+    fn reach_radii(&mut self) -> Vec<f64> {
+        let own: Vec<f64> = (0..self.som.len())
+            .map(|i| {
+                let w = self.som.prototype(i);
+                self.owned[i]
+                    .iter()
+                    .map(|&j| {
+                        let (a, b) = (w.to_array(), self.samples[j as usize].to_array());
+                        let minus: f64 = (0..4).map(|k| (a[k] - b[k]) * (a[k] - b[k])).sum();
+                        let plus: f64 = (0..4).map(|k| (a[k] + b[k]) * (a[k] + b[k])).sum();
+                        minus.min(plus).sqrt()
+                    })
+                    .fold(0.0f64, f64::max)
+            })
+            .collect();
+        let protos = self.som.prototypes();
+        self.nodes = NodeBounds {
+            x: protos.iter().map(|p| p.x).collect(),
+            y: protos.iter().map(|p| p.y).collect(),
+            z: protos.iter().map(|p| p.z).collect(),
+            w: protos.iter().map(|p| p.w).collect(),
+            norm2: protos.iter().map(|p| p.x * p.x + p.y * p.y + p.z * p.z + p.w * p.w).collect(),
+            radius: own.iter().map(|&r| r * (1.0 + 1e-12) + 1e-12).collect(),
+            prune: self.samples.iter().all(|s| (s.norm_squared() - 1.0).abs() <= 1e-12),
+        };
+        let l = self.som.lattice();
+        let reach = self.params.reach;
+        (0..self.som.len())
+            .map(|i| {
+                let (r0, c0, l0) = l.coords(i);
+                let mut m = 0.0f64;
+                for li in l0.saturating_sub(reach)..=(l0 + reach).min(l.layers - 1) {
+                    for ri in r0.saturating_sub(reach)..=(r0 + reach).min(l.rows - 1) {
+                        for ci in c0.saturating_sub(reach)..=(c0 + reach).min(l.cols - 1) {
+                            m = m.max(own[(li * l.rows + ri) * l.cols + ci]);
+                        }
+                    }
+                }
+                // Room for the rounding of the norms here and of the
+                // winner's distance at query time.
+                m * (1.0 + 1e-12) + 1e-12
+            })
+            .collect()
+    }
+
+    #[doc(hidden)]
+    pub fn probe_nearest(&self, q: Quat) -> usize {
+        self.nearest(q, None).len
+    }
+
+    #[doc(hidden)]
+    pub fn probe_floor(&self, q: Quat) -> (f64, f64) {
+        let win = self.som.winner(q, SignMode::Nearest);
+        (self.angle_floor(q, &win), self.reach_radius[win.index as usize])
+    }
+
+    /// A lower bound on the rotation angle from unit `q` to every sample
+    /// of its candidate set, from the winner alone (see `reach_radius`):
+    /// the chord bound `c = D - R`, as an angle `4 asin(c / 2)`.
+    fn angle_floor(&self, q: Quat, win: &crate::som::Winner) -> f64 {
+        let c = win.dist2.sqrt() - self.reach_radius[win.index as usize];
+        if c <= 0.0 || !c.is_finite() {
+            return 0.0;
+        }
+        // Unit samples and a unit q are at most 2 apart; keep the rounding
+        // of |q| out of the bound.
+        let c = c - 1e-12 - 4.0 * (q.norm() - 1.0).abs();
+        if c <= 0.0 {
+            return 0.0;
+        }
+        4.0 * (c / 2.0).min(1.0).asin()
+    }
+
+    /// The winner's own sample nearest to `q` (largest `|q.s|`, lowest
+    /// index on ties), if it has any.
+    fn nearest_own(&self, q: Quat, win: usize) -> Option<u32> {
+        let b = &self.by_node;
+        let mut best: Option<(f64, u32)> = None;
+        for t in b.start[win]..b.start[win + 1] {
+            let d = (q.x * b.x[t] + q.y * b.y[t] + q.z * b.z[t] + q.w * b.w[t]).abs();
+            if best.is_none_or(|(bd, _)| d > bd) {
+                best = Some((d, b.index[t]));
+            }
+        }
+        best.map(|(_, j)| j)
+    }
+
     /// Samples owned by the winner of `q` and its lattice neighbours.
     fn candidates(&self, q: Quat) -> Vec<u32> {
         let win = self.som.winner(q, SignMode::Nearest).index as usize;
@@ -306,20 +439,99 @@ impl LearnedConstraint {
 
     /// Tangent vectors at `q` of the nearest candidates within locality.
     fn tangents_of(&self, q: Quat, near: &Nearest) -> Vec<Vec3> {
+        let mut buf = [Vec3::default(); K_MAX];
+        let n = self.tangents_into(q, near, &mut buf);
+        buf[..n].to_vec()
+    }
+
+    /// [`Self::tangents_of`] into `buf`, returning how many.
+    fn tangents_into(&self, q: Quat, near: &Nearest, buf: &mut [Vec3; K_MAX]) -> usize {
         if near.len == 0 {
-            return Vec::new();
+            return 0;
         }
-        self.local(near).map(|j| tangent(q, self.samples[j as usize])).collect()
+        let mut n = 0;
+        for j in self.local(near) {
+            buf[n] = tangent(q, self.samples[j as usize]);
+            n += 1;
+        }
+        n
     }
 
     /// The nearest candidates within locality of the nearest one: rotation
     /// angle at most `angle(nearest) + locality`, tested as `|q.s| >=
     /// cos(limit / 2)` (the keys are `-|q.s|`; angle = 2 acos |q.s|).
     fn local<'a>(&self, near: &'a Nearest) -> impl Iterator<Item = u32> + 'a {
-        let near = &near.keys[..near.len];
-        let limit = 2.0 * (-near[0].0).min(1.0).acos() + self.locality;
+        let (keys, index) = (&near.keys[..near.len], &near.index[..near.len]);
+        let limit = 2.0 * (-keys[0]).min(1.0).acos() + self.locality;
         let min_dot = if limit >= std::f64::consts::PI { f64::NEG_INFINITY } else { (limit / 2.0).cos() };
-        near.iter().enumerate().filter(move |(i, c)| *i == 0 || -c.0 >= min_dot).map(|(_, c)| c.1)
+        keys.iter().zip(index).enumerate().filter(move |(i, (key, _))| *i == 0 || -**key >= min_dot).map(|(_, (_, &j))| j)
+    }
+
+    /// Which of the nodes `first..first + count` (at most 64) may hold a
+    /// sample that enters the running `k` nearest, as bits (bit `i` for
+    /// node `first + i`): all of them until `k` are held. A node is left out
+    /// when even the nearest point of its ball (weight `w`, chord radius
+    /// `rho`) is too far: `|q -+ w| - rho > T`, where `T` is the chord of
+    /// the current `k`-th key `-|q.s_k|`, less 1e-12, as `|q.s| = 1 -
+    /// chord^2 / 2` for unit `q` and `s`. The margins (1e-12 on the key, and
+    /// relative and absolute 1e-12 on the squared test) dwarf the rounding
+    /// of the keys and of `|q -+ w|^2 = |w|^2 + |q|^2 - 2 |q.w|` (about
+    /// 1e-15), so a node left out holds only samples whose computed key
+    /// is above the `k`-th: the set found is the same.
+    #[inline]
+    fn scan_mask(&self, q: Quat, qq: f64, first: usize, count: usize, k: usize, out: &Nearest) -> u64 {
+        let all = if count >= 64 { u64::MAX } else { (1u64 << count) - 1 };
+        if out.len < k || count > 64 || !self.nodes.prune {
+            return all;
+        }
+        let worst_dot = -out.keys[k - 1];
+        let t = (2.0 * (1.0 - worst_dot) + 2e-12).max(2e-12).sqrt();
+        let nb = &self.nodes;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512F was detected; `first + count <= nodes`.
+            return unsafe { self.scan_mask_avx512(q, qq, first, count, t) };
+        }
+        let mut m = 0u64;
+        for i in 0..count {
+            let n = first + i;
+            let dot = q.x * nb.x[n] + q.y * nb.y[n] + q.z * nb.z[n] + q.w * nb.w[n];
+            let d2 = nb.norm2[n] + qq - 2.0 * dot.abs();
+            let lim = nb.radius[n] + t;
+            if d2 <= lim * lim * (1.0 + 1e-12) + 1e-12 {
+                m |= 1 << i;
+            }
+        }
+        m
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_mask_avx512(&self, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
+        use std::arch::x86_64::*;
+        let nb = &self.nodes;
+        assert!(first + count <= nb.x.len());
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let (qqv, tv) = (_mm512_set1_pd(qq), _mm512_set1_pd(t));
+        let (grow, abs_room) = (_mm512_set1_pd(1.0 + 1e-12), _mm512_set1_pd(1e-12));
+        let minus2 = _mm512_set1_pd(-2.0);
+        let abs = _mm512_set1_epi64(i64::MAX);
+        let mut m = 0u64;
+        let mut o = 0;
+        while o < count {
+            let lanes: u8 = if count - o >= 8 { 0xFF } else { (1u8 << (count - o)) - 1 };
+            // SAFETY: masked-off lanes are not read; first + count <= len.
+            let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(first + o));
+            let dot = _mm512_fmadd_pd(qx, ld(&nb.x), _mm512_fmadd_pd(qy, ld(&nb.y), _mm512_fmadd_pd(qz, ld(&nb.z), _mm512_mul_pd(qw, ld(&nb.w)))));
+            let dot = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(dot), abs));
+            let d2 = _mm512_fmadd_pd(minus2, dot, _mm512_add_pd(ld(&nb.norm2), qqv));
+            let lim = _mm512_add_pd(ld(&nb.radius), tv);
+            let lim2 = _mm512_fmadd_pd(_mm512_mul_pd(lim, lim), grow, abs_room);
+            let keep = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, d2, lim2);
+            m |= u64::from(keep) << o;
+            o += 8;
+        }
+        m
     }
 
     /// Offers samples `o..end` (by node) to the running `k` nearest.
@@ -357,8 +569,7 @@ impl LearnedConstraint {
             );
             // -|d|: set the sign bit.
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
-            let worst = if out.len < k { f64::INFINITY } else { out.keys[k - 1].0 };
-            let mut m = u32::from(_mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(worst)));
+            let mut m = u32::from(_mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(out.worst(k))));
             if m != 0 {
                 let mut ks = [0.0f64; 8];
                 _mm512_storeu_pd(ks.as_mut_ptr(), key);
@@ -372,28 +583,144 @@ impl LearnedConstraint {
         }
     }
 
+    /// [`Self::scan_run_avx512`] for `k <= 16`, with the running `k`
+    /// nearest held in registers for the whole run (two vectors of keys,
+    /// one of indices) and inserted into without branches: the slot is
+    /// the first entry that does not stay ahead of the new one (smaller
+    /// key, or equal key and smaller index), and the entries from there on
+    /// move one lane up. Unused slots hold `(+inf, u32::MAX)`, behind any
+    /// finite key; slots from `k` on are kept so. The same set and order
+    /// as [`offer`] one at a time (whose insertion loop mispredicted
+    /// often enough to dominate the scan).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_run16_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+        use std::arch::x86_64::*;
+        debug_assert!((1..=16).contains(&k));
+        let b = &self.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let kp = out.keys.as_mut_ptr();
+        let ip = out.index.as_mut_ptr();
+        let mut lo = _mm512_loadu_pd(kp);
+        let mut hi = _mm512_loadu_pd(kp.add(8));
+        let mut idx = _mm512_loadu_si512(ip.cast());
+        let mut len = out.len;
+        let live: u16 = ((1u32 << k) - 1) as u16;
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let none = _mm512_set1_epi32(-1);
+        // Lane i takes lane i - 1: within the low keys, across into the
+        // high ones, and over all 16 indices.
+        let up8 = _mm512_set_epi64(6, 5, 4, 3, 2, 1, 0, 0);
+        let carry = _mm512_set_epi64(14, 13, 12, 11, 10, 9, 8, 7);
+        let up16 = _mm512_set_epi32(14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0);
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let mut t = o;
+        while t < end {
+            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+            let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
+            let d = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
+                    _mm512_mul_pd(qz, ld(&b.z)),
+                ),
+                _mm512_mul_pd(qw, ld(&b.w)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+            // The k-th key (+inf until k are held), broadcast.
+            let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
+            let mut m = u32::from(_mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst));
+            if m != 0 {
+                let mut ks = [0.0f64; 8];
+                _mm512_storeu_pd(ks.as_mut_ptr(), key);
+                while m != 0 {
+                    let lane = m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let j = *b.index.get_unchecked(t + lane);
+                    if Some(j) == skip {
+                        continue;
+                    }
+                    let (x, jv) = (_mm512_set1_pd(ks[lane]), _mm512_set1_epi32(j as i32));
+                    // Entries that do not stay ahead: key > x, or equal
+                    // with an index above j (lanes past len: +inf, behind).
+                    let idx_gt = _mm512_cmpgt_epu32_mask(idx, jv);
+                    let behind = |v: __m512d, half: u32| -> u16 {
+                        let gt = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(v, x);
+                        let eq = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(v, x);
+                        u16::from(gt | (eq & (idx_gt >> (8 * half)) as u8)) << (8 * half)
+                    };
+                    let after = (behind(lo, 0) | behind(hi, 1)) & live;
+                    if after == 0 {
+                        continue; // no slot below k
+                    }
+                    let at = after & after.wrapping_neg();
+                    let shift = after & !at;
+                    let s_lo = _mm512_permutexvar_pd(up8, lo);
+                    let s_hi = _mm512_permutex2var_pd(lo, carry, hi);
+                    let s_idx = _mm512_permutexvar_epi32(up16, idx);
+                    lo = _mm512_mask_blend_pd(at as u8, _mm512_mask_blend_pd(shift as u8, lo, s_lo), x);
+                    hi = _mm512_mask_blend_pd((at >> 8) as u8, _mm512_mask_blend_pd((shift >> 8) as u8, hi, s_hi), x);
+                    idx = _mm512_mask_blend_epi32(at, _mm512_mask_blend_epi32(shift, idx, s_idx), jv);
+                    len = (len + 1).min(k);
+                }
+            }
+            t += 8;
+        }
+        // Slots from k on stay empty (k < 16 shifts entries past it).
+        let dead = !live;
+        _mm512_storeu_pd(kp, _mm512_mask_blend_pd(dead as u8, lo, inf));
+        _mm512_storeu_pd(kp.add(8), _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf));
+        _mm512_storeu_si512(ip.cast(), _mm512_mask_blend_epi32(dead, idx, none));
+        out.len = len;
+    }
+
     /// The `k` candidates (samples of the winner's lattice neighbourhood)
     /// with the largest `|q.s|`, ties to the lower sample index, ascending
     /// by `(-|q.s|, index)`.
     fn nearest(&self, q: Quat, skip: Option<u32>) -> Nearest {
-        let mut out = Nearest { keys: [(f64::INFINITY, u32::MAX); K_MAX], len: 0 };
+        self.nearest_from(q, self.som.winner(q, SignMode::Nearest).index as usize, skip)
+    }
+
+    /// [`Self::nearest`] with the winner of `q` known.
+    fn nearest_from(&self, q: Quat, win: usize, skip: Option<u32>) -> Nearest {
+        let mut out = Nearest::new();
         let k = self.params.k.min(K_MAX);
-        let win = self.som.winner(q, SignMode::Nearest).index as usize;
         let l = self.som.lattice();
         let (r0, c0, l0) = l.coords(win);
         let reach = self.params.reach;
         let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
         #[cfg(target_arch = "x86_64")]
         let simd = std::arch::is_x86_feature_detected!("avx512f");
-        let run = |out: &mut Nearest, base: usize, c_lo: usize, c_hi: usize| {
-            let (o, end) = (self.by_node.start[base + c_lo], self.by_node.start[base + c_hi + 1]);
+        let qq = q.norm_squared();
+        let scan = |out: &mut Nearest, a: usize, b: usize| {
+            let (o, end) = (self.by_node.start[a], self.by_node.start[b + 1]);
+
             #[cfg(target_arch = "x86_64")]
             if simd {
                 // SAFETY: AVX-512F was detected.
-                unsafe { self.scan_run_avx512(q, o, end, k, skip, out) };
+                unsafe {
+                    if k <= 16 {
+                        self.scan_run16_avx512(q, o, end, k, skip, out);
+                    } else {
+                        self.scan_run_avx512(q, o, end, k, skip, out);
+                    }
+                }
                 return;
             }
             self.scan_run(q, o, end, k, skip, out);
+        };
+        // Nodes `base + c_lo ..= base + c_hi`, less those that cannot hold
+        // one of the k nearest (`scan_mask`), in runs of consecutive nodes.
+        let run = |out: &mut Nearest, base: usize, c_lo: usize, c_hi: usize| {
+            let first = base + c_lo;
+            let mut m = self.scan_mask(q, qq, first, c_hi - c_lo + 1, k, out);
+            while m != 0 {
+                let a = m.trailing_zeros() as usize;
+                let len = (!(m >> a)).trailing_zeros() as usize;
+                scan(out, first + a, first + a + len - 1);
+                m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
+            }
         };
         // The winner's immediate neighbourhood first, so that the k-th key
         // is tight before the wider scan (fewer insertions); then the rest
@@ -435,8 +762,10 @@ impl LearnedConstraint {
     }
 
     fn hull_offset_of(&self, q: Quat, near: &Nearest) -> Option<Vec3> {
-        let t = self.tangents_of(q, near);
-        let (p, _) = min_norm_point(&t)?;
+        let mut buf = [Vec3::default(); K_MAX];
+        let n = self.tangents_into(q, near, &mut buf);
+        let t = &buf[..n];
+        let p = min_norm(t)?;
         let near = t.iter().copied().min_by(|a, b| a.norm().total_cmp(&b.norm()))?;
         let floor = near.norm() - self.locality;
         Some(if floor > p.norm() { near.scale(floor / near.norm()) } else { p })
@@ -456,17 +785,30 @@ impl LearnedConstraint {
 
     pub fn is_valid(&self, q: Quat) -> bool {
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL;
-        let near = self.nearest(q, None);
-        if near.len == 0 {
-            return false;
-        }
         // Shortcuts that the full test would confirm: the hull distance is
         // at most the nearest sample's angle `d1` (a vertex of the hull)
         // and at least `d1 - locality` (the floor). `SAFE` keeps rounding
         // (near-ties of the nearest, the min-norm solver) out of both; the
         // band between them takes the full test.
         const SAFE: f64 = 1e-12;
-        let d1 = tangent(q, self.samples[near.keys[0].1 as usize]).norm();
+        // Before any scan of the samples: every candidate is at least the
+        // winner's bound away, so `d1` is too; and any one candidate's
+        // angle bounds `d1` from above (the winner's own samples are
+        // candidates, and usually hold the nearest).
+        let win = self.som.winner(q, SignMode::Nearest);
+        if self.angle_floor(q, &win) - self.locality > lim + SAFE {
+            return false;
+        }
+        if let Some(j) = self.nearest_own(q, win.index as usize) {
+            if tangent(q, self.samples[j as usize]).norm() <= lim - SAFE {
+                return true;
+            }
+        }
+        let near = self.nearest_from(q, win.index as usize, None);
+        if near.len == 0 {
+            return false;
+        }
+        let d1 = tangent(q, self.samples[near.index[0] as usize]).norm();
         if d1 <= lim - SAFE {
             return true;
         }
@@ -479,14 +821,14 @@ impl LearnedConstraint {
         // its vector part of `q* s` (sign-aligned) times `angle / sin`,
         // at least 2. A min-norm point below 1e-12 therefore puts the
         // tangent hull within ~1e-12 of the origin, far inside `lim`.
-        let v: Vec<Vec3> = self
-            .local(&near)
-            .map(|j| {
-                let r = q.conjugate() * self.samples[j as usize];
-                if r.w < 0.0 { -r.vector() } else { r.vector() }
-            })
-            .collect();
-        if min_norm_point(&v).is_some_and(|(p, _)| p.norm() <= 1e-12) {
+        let mut v = [Vec3::default(); K_MAX];
+        let mut n = 0;
+        for j in self.local(&near) {
+            let r = q.conjugate() * self.samples[j as usize];
+            v[n] = if r.w < 0.0 { -r.vector() } else { r.vector() };
+            n += 1;
+        }
+        if min_norm(&v[..n]).is_some_and(|p| p.norm() <= 1e-12) {
             return true;
         }
         self.hull_offset_of(q, &near).map_or(f64::INFINITY, |x| x.norm()) <= lim
@@ -610,6 +952,116 @@ mod tests {
         let mid = Quat::from_axis_angle(Vec3::Z, 0.6);
         assert!(c.signed_distance(centre) < c.signed_distance(mid));
         assert!((c.signed_distance(centre) + 1.2).abs() < 0.1, "centre {} boundary {}", c.signed_distance(centre), c.boundary_samples().len());
+    }
+
+    /// Random unit quaternions (normalised 4-D points from an LCG).
+    fn random_quats(n: usize, seed: u64) -> Vec<Quat> {
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        (0..n).filter_map(|_| Quat::from_xyzw(next(), next(), next(), next()).try_normalize().ok()).collect()
+    }
+
+    fn fitted(params: LearnedParams, data: &[Quat], lattice: Lattice) -> LearnedConstraint {
+        let sp = SomParams { lattice, ..SomParams::default() };
+        let (som, summary) = train(&sp, data, 3, &mut |_| true).unwrap();
+        LearnedConstraint::new(som, data.to_vec(), &summary.winners, params).unwrap()
+    }
+
+    /// The plain definition of the k nearest: every candidate's key, sorted
+    /// by (key, index), the first k.
+    fn nearest_reference(c: &LearnedConstraint, q: Quat, skip: Option<u32>) -> Vec<(u64, u32)> {
+        let mut all: Vec<(f64, u32)> = c
+            .candidates(q)
+            .into_iter()
+            .filter(|&j| Some(j) != skip)
+            .map(|j| (-q.dot(c.samples[j as usize]).abs(), j))
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        all.truncate(c.params.k);
+        all.into_iter().map(|(k, j)| (k.to_bits(), j)).collect()
+    }
+
+    #[test]
+    fn pruned_vector_neighbour_scan_matches_the_plain_definition() {
+        // Samples with exact duplicates (ties on the key, broken by index),
+        // a 2-D and a 3-D lattice, k on both sides of the 16-slot register
+        // version, queries near the data and far from it, with and without
+        // a skipped sample.
+        let mut data = cone_data(1500, 1.1);
+        data.extend_from_within(0..200);
+        for (lattice, ks) in [(Lattice::grid(12, 12), [1usize, 5, 16, 17, 40]), (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 64])] {
+            for k in ks {
+                let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, lattice);
+                assert!(c.nodes.prune);
+                let mut queries = random_quats(300, 7 + k as u64);
+                queries.extend(data.iter().step_by(37).copied());
+                for (i, &q) in queries.iter().enumerate() {
+                    let skip = (i % 3 == 0).then_some((i * 7 % data.len()) as u32);
+                    let got = c.nearest(q, skip);
+                    let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                    assert_eq!(got, nearest_reference(&c, q, skip), "k {k} lattice {lattice:?} query {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn shortcuts_give_the_full_test_answer() {
+        // is_valid (winner bound, own-sample accept, scan shortcuts, the
+        // origin-in-hull test) against the hull distance alone.
+        let data = cone_data(2000, 1.0);
+        for margin in [0.0, 0.5, 3.0] {
+            let c = fitted(LearnedParams { margin, ..LearnedParams::default() }, &data, Lattice::grid(15, 15));
+            let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
+            let mut queries = random_quats(1500, 11);
+            // On the data's sheet too: limb directions in and around the cap.
+            queries.extend((0..1500).map(|i| {
+                let u = (i as f64 + 0.5) / 1500.0;
+                let cx = (1.0 - 2.0 * u * 0.5).clamp(-1.0, 1.0);
+                let r = (1.0 - cx * cx).sqrt();
+                let phi = i as f64 * 2.399_963_229_728_653;
+                Quat::shortest_arc(Vec3::X, Vec3::new(cx, r * phi.cos(), r * phi.sin()))
+            }));
+            let (mut inside, mut outside) = (0, 0);
+            for &q in &queries {
+                let full = c.hull_distance(q) <= lim;
+                assert_eq!(c.is_valid(q), full, "margin {margin} q {q:?}");
+                if full { inside += 1 } else { outside += 1 }
+            }
+            assert!(inside > 300 && outside > 300, "{inside} inside, {outside} outside");
+        }
+    }
+
+    #[test]
+    fn the_winner_bound_holds_for_every_candidate() {
+        let data = cone_data(1500, 1.2);
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(12, 12));
+        let mut tight = 0;
+        for q in random_quats(2000, 5) {
+            let win = c.som.winner(q, SignMode::Nearest);
+            let floor = c.angle_floor(q, &win);
+            let nearest = c.candidates(q).iter().map(|&j| q.angle_to(c.samples[j as usize])).fold(f64::INFINITY, f64::min);
+            assert!(floor <= nearest + 1e-12, "floor {floor} above the nearest candidate {nearest}");
+            tight += usize::from(floor > 0.5 * nearest);
+        }
+        // It is a useful bound, not just 0.
+        assert!(tight > 500, "{tight}");
+    }
+
+    #[test]
+    fn non_unit_samples_turn_pruning_off() {
+        let mut data = cone_data(400, 1.0);
+        data[3] = Quat::from_xyzw(data[3].x * 1.01, data[3].y * 1.01, data[3].z * 1.01, data[3].w * 1.01);
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(6, 6));
+        assert!(!c.nodes.prune);
+        for q in random_quats(200, 9) {
+            let got = c.nearest(q, None);
+            let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+            assert_eq!(got, nearest_reference(&c, q, None));
+        }
     }
 
     #[test]

@@ -1,0 +1,115 @@
+//! Times the learned constraint on the benchmark's set-up (30 x 30 map,
+//! 5000 cone samples of 90 degrees, limb directions over the whole sphere):
+//! `cargo run --release --example learned_probe`. Prints a checksum of the
+//! answers so that speed changes can be checked not to change them.
+use jointsom_core::learned::{LearnedConstraint, LearnedParams};
+use jointsom_core::quat::{Quat, Vec3};
+use jointsom_core::som::{train, SignMode, SomParams};
+use jointsom_core::synthetic::spiral_cap;
+use std::time::Instant;
+
+fn main() {
+    // JOINTSOM_PROBE_DATA=train.bin,queries.bin: raw little-endian f64
+    // (x, y, z, w) rows instead of the built-in spiral and sphere.
+    let files = std::env::var("JOINTSOM_PROBE_DATA").ok();
+    let read = |p: &str| -> Vec<Quat> {
+        let b = std::fs::read(p).expect("readable file");
+        b.chunks_exact(32)
+            .map(|c| {
+                let f = |i: usize| f64::from_le_bytes(c[8 * i..8 * i + 8].try_into().unwrap());
+                Quat::from_xyzw(f(0), f(1), f(2), f(3))
+            })
+            .collect()
+    };
+    let data = match &files {
+        Some(f) => read(f.split(',').next().unwrap()),
+        None => spiral_cap(5000, 90f64.to_radians()),
+    };
+    let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
+    let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
+    let lc = LearnedConstraint::new(som, data.clone(), &owners, LearnedParams::default()).unwrap();
+    let n = 20_000;
+    let mut sphere: Vec<Quat> = (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let phi = i as f64 * 2.399_963_229_728_653;
+            let r = (1.0 - z * z).sqrt();
+            Quat::shortest_arc(Vec3::X, Vec3::new(z, r * phi.cos(), r * phi.sin()))
+        })
+        .collect();
+    if let Some(f) = &files {
+        sphere = read(f.split(',').nth(1).unwrap());
+    }
+    let n = sphere.len();
+    let reps = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(5usize);
+    if let Some(mode) = std::env::args().nth(2) {
+        let set: Vec<Quat> = sphere.iter().copied().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
+        let t = Instant::now();
+        let mut c = 0;
+        for _ in 0..reps {
+            if mode == "nearest" {
+                for &q in &set { std::hint::black_box(lc.probe_nearest(q)); }
+            } else if mode == "correct" {
+                for &q in &set { std::hint::black_box(lc.correct(q)); }
+            } else {
+                c += set.iter().filter(|&&q| lc.is_valid(q)).count();
+            }
+        }
+        println!("{mode}: {:.0} ns per query ({c})", t.elapsed().as_secs_f64() / (reps * set.len()) as f64 * 1e9);
+        return;
+    }
+    let mut best = (f64::INFINITY, f64::INFINITY);
+    let (mut valid, mut hash) = (0usize, 0u64);
+    for _ in 0..reps {
+        let t = Instant::now();
+        valid = sphere.iter().filter(|&&q| lc.is_valid(q)).count();
+        best.0 = best.0.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        hash = 0;
+        for &q in &sphere {
+            let c = lc.correct(q);
+            for v in c.to_array() {
+                hash = hash.rotate_left(5) ^ v.to_bits();
+            }
+        }
+        best.1 = best.1.min(t.elapsed().as_secs_f64());
+    }
+    let (ins, outs): (Vec<Quat>, Vec<Quat>) = sphere.iter().partition(|&&q| lc.is_valid(q));
+    let mut fl: Vec<(f64, f64)> = outs.iter().map(|&q| lc.probe_floor(q)).collect();
+    fl.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let rejected = fl.iter().filter(|f| f.0 - lc.locality() > 0.5 * lc.h() + 1e-9).count();
+    println!("h {:.4} locality {:.4}; floor rejects {rejected} of {}; floor quantiles {:?}; R quantiles {:?}", lc.h(), lc.locality(), outs.len(),
+        [0.1, 0.25, 0.5, 0.75].map(|p| fl[(p * fl.len() as f64) as usize].0),
+        { let mut r: Vec<f64> = fl.iter().map(|f| f.1).collect(); r.sort_by(f64::total_cmp); [0.1, 0.5, 0.9, 1.0].map(|p| r[((p * r.len() as f64) as usize).min(r.len()-1)]) });
+    for (name, set) in [("valid", &ins), ("invalid", &outs)] {
+        let som = lc.som();
+        let t = Instant::now();
+        for &q in set.iter() { std::hint::black_box(som.winner(q, SignMode::Nearest)); }
+        let a = t.elapsed().as_secs_f64() / set.len() as f64 * 1e9;
+        let t = Instant::now();
+        for &q in set.iter() { std::hint::black_box(som.winner_screened(q, SignMode::Nearest)); }
+        let b = t.elapsed().as_secs_f64() / set.len() as f64 * 1e9;
+        println!("  {name}: winner {a:.0} ns with tiles, {b:.0} ns screened");
+    }
+    for (name, set) in [("valid", &ins), ("invalid", &outs)] {
+        let mut b = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..reps {
+            let t = Instant::now();
+            std::hint::black_box(set.iter().filter(|&&q| lc.is_valid(q)).count());
+            b.0 = b.0.min(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            for &q in set.iter() {
+                std::hint::black_box(lc.correct(q));
+            }
+            b.1 = b.1.min(t.elapsed().as_secs_f64());
+        }
+        println!("  {name} queries: is_valid {:.0} ns, correct {:.0} ns", b.0 / set.len() as f64 * 1e9, b.1 / set.len() as f64 * 1e9);
+    }
+    println!(
+        "is_valid {:.0} ns ({:.2} M/s one core), correct {:.0} ns ({:.2} M/s); {valid} of {n} valid, answers {hash:016x}",
+        best.0 / n as f64 * 1e9,
+        n as f64 / best.0 / 1e6,
+        best.1 / n as f64 * 1e9,
+        n as f64 / best.1 / 1e6
+    );
+}

@@ -561,6 +561,19 @@ impl Som {
     /// A winning prototype of zero norm.
     pub fn correct_all(&self, qs: &[Quat], mode: SignMode) -> Result<Vec<Quat>> {
         let unit = self.units.get_or_init(|| (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect());
+        if unit.iter().all(|u| u.is_ok()) {
+            // Every prototype has a direction (the usual case): an indexed
+            // collect, written in place, with no error to carry.
+            let mut out = Vec::with_capacity(qs.len());
+            qs.par_iter()
+                .with_min_len(2048)
+                .map(|&q| match unit[self.winner(q, mode).index as usize] {
+                    Ok(u) => u,
+                    Err(_) => unreachable!("checked above"),
+                })
+                .collect_into_vec(&mut out);
+            return Ok(out);
+        }
         qs.par_iter()
             .with_min_len(2048)
             .map(|&q| {

@@ -240,10 +240,41 @@ pub fn argmin_sq_dist_screened(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, for AVX-512F.
         Kernel::Avx512F32 => match s.and_then(|s| screen_slack(s.max_abs, q).map(|t| (s, t))) {
-            Some((s, t)) => unsafe { avx512_f32(&w, &s, q, t) },
+            Some((s, t)) => unsafe { avx512_f32::<false>(&w, &s, q, t) },
             None => unsafe { avx512(&w, q) },
         },
     }
+}
+
+/// [`argmin_sq_dist_screened`] tuned for maps where many nodes share one
+/// weight (training with learning rate 1 copies the pattern into a whole
+/// neighbourhood, so the nearest nodes tie exactly): the screen skips the
+/// bookkeeping of its single-candidate shortcut, which such maps rarely
+/// take. The same answer, bit for bit.
+#[inline]
+pub fn argmin_sq_dist_screened_ties(
+    kernel: Kernel,
+    w: Weights<'_>,
+    s: Option<Weights32<'_>>,
+    q: [f64; 4],
+) -> (usize, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx512F32 {
+        let n = w.x.len();
+        assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
+        if let Some(s) = s {
+            assert!(
+                s.x.len() == n && s.y.len() == n && s.z.len() == n && s.w.len() == n,
+                "f32 weight arrays differ in length from the f64 ones"
+            );
+            if let Some(t) = screen_slack(s.max_abs, q) {
+                // SAFETY: `Kernel::Avx512F32` exists only where AVX-512F was
+                // detected; lengths checked above.
+                return unsafe { avx512_f32::<true>(&w, &s, q, t) };
+            }
+        }
+    }
+    argmin_sq_dist_screened(kernel, w, s, q)
 }
 
 /// Moves a box of nodes towards `x` by `lr`: for each of `rows` runs of
@@ -991,7 +1022,7 @@ unsafe fn avx2_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) 
 /// [`avx2_f32`]; the slow path verifies candidates 8 at a time in f64.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) -> (usize, f64) {
+unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) -> (usize, f64) {
     use std::arch::x86_64::*;
     let n = w.x.len();
     let body = n - n % 16;
@@ -1042,7 +1073,9 @@ unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64
         while o < body {
             let k = key(o, idx);
             _mm512_store_si512(sp.add(o).cast(), k);
-            m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            if !TIES {
+                m2 = _mm512_min_epu32(m2, _mm512_max_epu32(m1, k));
+            }
             m1 = _mm512_min_epu32(m1, k);
             idx = _mm512_add_epi32(idx, step);
             o += 16;
@@ -1066,9 +1099,14 @@ unsafe fn avx512_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64
         return avx512(w, q);
     };
     let tkv = _mm512_set1_epi32(tk as i32);
-    let best = if _mm512_cmple_epu32_mask(m2, tkv) == 0
-        && _mm512_cmple_epu32_mask(m1, tkv).count_ones() == 1
-    {
+    // With TIES (and the scratch in use) m2 was not kept: the candidate
+    // list below decides, one candidate or many.
+    let single = if TIES && keep_keys {
+        false
+    } else {
+        _mm512_cmple_epu32_mask(m2, tkv) == 0 && _mm512_cmple_epu32_mask(m1, tkv).count_ones() == 1
+    };
+    let best = if single {
         let j = (k_min & mask) as usize;
         (j, exact_at(w, q, j))
     } else {
@@ -1434,6 +1472,8 @@ mod tests {
                 );
                 assert_eq!(argmin_sq_dist(k, self.w(), q).1.to_bits(), want.1.to_bits());
                 assert_eq!(argmin_sq_dist(k, self.w(), q).0, want.0);
+                let tied = argmin_sq_dist_screened_ties(k, self.w(), Some(self.s()), q);
+                assert_eq!((tied.0, tied.1.to_bits()), (want.0, want.1.to_bits()), "ties variant, kernel {} {what}", k.name());
             }
         }
     }

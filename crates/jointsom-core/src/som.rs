@@ -19,7 +19,7 @@
 //! it. Queries choose with [`SignMode`] how to treat that.
 
 use crate::error::{invalid, Error, Result};
-use crate::kernels::{argmin_sq_dist_screened, nudge_box, Column, Kernel, Weights, Weights32};
+use crate::kernels::{argmin_sq_dist_screened, argmin_sq_dist_screened_ties, nudge_box, Column, Kernel, Weights, Weights32};
 use crate::quat::{check_all, Quat};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -651,7 +651,14 @@ impl Som {
             self.tiles = std::sync::OnceLock::new();
             self.units = std::sync::OnceLock::new();
         }
-        let (win, _) = self.winner_strict(x);
+        let (win, _) = if lr == 1.0 && !boxes.is_empty() {
+            // Learning rate 1 copies x into whole neighbourhoods: ties.
+            let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
+            let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
+            argmin_sq_dist_screened_ties(self.kernel, w, Some(s), x.to_array())
+        } else {
+            self.winner_strict(x)
+        };
         // Keep `max_abs` a bound for the f32 screen without looking at the
         // moved weights: for `lr` in [0, 1] each new component is the convex
         // mix `(1 - lr) w + lr x` plus rounding, and three f64 roundings

@@ -178,6 +178,13 @@ fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
     out.len = (out.len + 1).min(k);
 }
 
+/// What [`LearnedConstraint::test`] found.
+enum Test {
+    Valid,
+    /// Invalid; the k nearest and the hull offset when they were computed.
+    Invalid { near: Option<Nearest>, offset: Option<Option<Vec3>> },
+}
+
 /// Most samples a local hull may use (`k` is capped here).
 pub const K_MAX: usize = 64;
 
@@ -784,6 +791,13 @@ impl LearnedConstraint {
     }
 
     pub fn is_valid(&self, q: Quat) -> bool {
+        matches!(self.test(q), Test::Valid)
+    }
+
+    /// [`Self::is_valid`], keeping for an invalid `q` what the test
+    /// computed on the way (its k nearest, its hull offset) for
+    /// [`Self::correct`] to reuse.
+    fn test(&self, q: Quat) -> Test {
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL;
         // Shortcuts that the full test would confirm: the hull distance is
         // at most the nearest sample's angle `d1` (a vertex of the hull)
@@ -797,23 +811,23 @@ impl LearnedConstraint {
         // candidates, and usually hold the nearest).
         let win = self.som.winner(q, SignMode::Nearest);
         if self.angle_floor(q, &win) - self.locality > lim + SAFE {
-            return false;
+            return Test::Invalid { near: None, offset: None };
         }
         if let Some(j) = self.nearest_own(q, win.index as usize) {
             if tangent(q, self.samples[j as usize]).norm() <= lim - SAFE {
-                return true;
+                return Test::Valid;
             }
         }
         let near = self.nearest_from(q, win.index as usize, None);
         if near.len == 0 {
-            return false;
+            return Test::Invalid { near: Some(near), offset: None };
         }
         let d1 = tangent(q, self.samples[near.index[0] as usize]).norm();
         if d1 <= lim - SAFE {
-            return true;
+            return Test::Valid;
         }
         if d1 - self.locality > lim + SAFE {
-            return false;
+            return Test::Invalid { near: Some(near), offset: None };
         }
         // Inside the hull (distance 0) needs no log maps: whether the
         // origin lies in the convex hull does not change when each point
@@ -829,9 +843,14 @@ impl LearnedConstraint {
             n += 1;
         }
         if min_norm(&v[..n]).is_some_and(|p| p.norm() <= 1e-12) {
-            return true;
+            return Test::Valid;
         }
-        self.hull_offset_of(q, &near).map_or(f64::INFINITY, |x| x.norm()) <= lim
+        let offset = self.hull_offset_of(q, &near);
+        if offset.map_or(f64::INFINITY, |x| x.norm()) <= lim {
+            Test::Valid
+        } else {
+            Test::Invalid { near: Some(near), offset: Some(offset) }
+        }
     }
 
     /// The samples marked as lying on the learned boundary.
@@ -858,15 +877,27 @@ impl LearnedConstraint {
     /// the hemisphere of `q`. If the steps do not reach the region, the
     /// nearest training sample is returned (always valid data).
     pub fn correct(&self, q: Quat) -> Quat {
-        if self.is_valid(q) {
+        let Test::Invalid { near, offset } = self.test(q) else {
             return q;
-        }
+        };
+        // The first step's offset as the test left it (the same values a
+        // fresh `hull_offset(q)` would give).
+        let mut first = Some(match (offset, near) {
+            (Some(o), _) => o,
+            (None, Some(n)) => self.hull_offset_of(q, &n),
+            (None, None) => self.hull_offset(q),
+        });
         let m = self.margin_h();
         let mut y = q;
+        let mut reached = false;
         for _ in 0..self.params.max_iter {
-            let Some(x) = self.hull_offset(y) else { break };
+            let Some(x) = first.take().unwrap_or_else(|| self.hull_offset(y)) else { break };
             let d = x.norm();
             if d <= m + crate::constraint::BOUNDARY_TOL {
+                // Within `margin_h + BOUNDARY_TOL` of the hull: exactly the
+                // full test of `is_valid`, so y is valid (its shortcuts
+                // agree with that test) and need not be tested again.
+                reached = true;
                 break;
             }
             // Stop just inside the inflated hull so that rounding keeps the
@@ -874,7 +905,7 @@ impl LearnedConstraint {
             let step = x.scale((d - m) / d * (1.0 + 1e-9));
             y = exp_at(y, step);
         }
-        let out = if self.is_valid(y) {
+        let out = if reached || self.is_valid(y) {
             y
         } else {
             let mut best = (f64::INFINITY, q);
@@ -1049,6 +1080,53 @@ mod tests {
         }
         // It is a useful bound, not just 0.
         assert!(tight > 500, "{tight}");
+    }
+
+    /// `correct` as first written: test, then step to the hull from
+    /// scratch each time, then test again.
+    fn correct_reference(c: &LearnedConstraint, q: Quat) -> Quat {
+        if c.hull_distance(q) <= c.margin_h() + crate::constraint::BOUNDARY_TOL {
+            return q;
+        }
+        let m = c.margin_h();
+        let mut y = q;
+        for _ in 0..c.params.max_iter {
+            let Some(x) = c.hull_offset(y) else { break };
+            let d = x.norm();
+            if d <= m + crate::constraint::BOUNDARY_TOL {
+                break;
+            }
+            y = exp_at(y, x.scale((d - m) / d * (1.0 + 1e-9)));
+        }
+        let out = if c.hull_distance(y) <= m + crate::constraint::BOUNDARY_TOL {
+            y
+        } else {
+            let mut best = (f64::INFINITY, q);
+            for j in c.candidates(y) {
+                let s = c.samples[j as usize];
+                if q.angle_to(s) < best.0 {
+                    best = (q.angle_to(s), s);
+                }
+            }
+            best.1
+        };
+        if out.dot(q) < 0.0 { -out } else { out }
+    }
+
+    #[test]
+    fn correct_reuses_the_test_without_changing_answers() {
+        let data = cone_data(1500, 1.0);
+        for (margin, max_iter) in [(0.5, 16), (2.0, 16), (0.5, 1)] {
+            let p = LearnedParams { margin, max_iter, ..LearnedParams::default() };
+            let c = fitted(p, &data, Lattice::grid(12, 12));
+            let mut moved = 0;
+            for q in random_quats(600, 21) {
+                let got = c.correct(q);
+                assert_eq!(got.to_array().map(f64::to_bits), correct_reference(&c, q).to_array().map(f64::to_bits), "{q:?}");
+                moved += usize::from(got != q);
+            }
+            assert!(moved > 300, "{moved}");
+        }
     }
 
     #[test]

@@ -27,7 +27,8 @@ fn main() {
     };
     let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
     let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
-    let lc = LearnedConstraint::new(som, data.clone(), &owners, LearnedParams::default()).unwrap();
+    let reach = std::env::var("JOINTSOM_PROBE_REACH").ok().and_then(|r| r.parse().ok()).unwrap_or(4);
+    let lc = LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, ..LearnedParams::default() }).unwrap();
     let n = 20_000;
     let mut sphere: Vec<Quat> = (0..n)
         .map(|i| {

@@ -351,14 +351,35 @@ impl LearnedConstraint {
                     .fold(0.0f64, f64::max)
             })
             .collect();
-        let protos = self.som.prototypes();
+        // The scan's node balls: centred on the (sign-aligned) mean of the
+        // node's own samples, which is tighter than the weight; any centre
+        // gives a valid bound.
+        let chord = |a: [f64; 4], b: [f64; 4]| {
+            let minus: f64 = (0..4).map(|k| (a[k] - b[k]) * (a[k] - b[k])).sum();
+            let plus: f64 = (0..4).map(|k| (a[k] + b[k]) * (a[k] + b[k])).sum();
+            minus.min(plus).sqrt()
+        };
+        let (centres, radii): (Vec<[f64; 4]>, Vec<f64>) = (0..self.som.len())
+            .map(|i| {
+                let w = self.som.prototype(i);
+                let mut sum = Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
+                for &j in &self.owned[i] {
+                    let s = self.samples[j as usize];
+                    let s = if s.dot(w) < 0.0 { -s } else { s };
+                    sum = Quat::from_xyzw(sum.x + s.x, sum.y + s.y, sum.z + s.z, sum.w + s.w);
+                }
+                let c = sum.try_normalize().unwrap_or(w).to_array();
+                let r = self.owned[i].iter().map(|&j| chord(c, self.samples[j as usize].to_array())).fold(0.0f64, f64::max);
+                (c, r * (1.0 + 1e-12) + 1e-12)
+            })
+            .unzip();
         self.nodes = NodeBounds {
-            x: protos.iter().map(|p| p.x).collect(),
-            y: protos.iter().map(|p| p.y).collect(),
-            z: protos.iter().map(|p| p.z).collect(),
-            w: protos.iter().map(|p| p.w).collect(),
-            norm2: protos.iter().map(|p| p.x * p.x + p.y * p.y + p.z * p.z + p.w * p.w).collect(),
-            radius: own.iter().map(|&r| r * (1.0 + 1e-12) + 1e-12).collect(),
+            x: centres.iter().map(|p| p[0]).collect(),
+            y: centres.iter().map(|p| p[1]).collect(),
+            z: centres.iter().map(|p| p[2]).collect(),
+            w: centres.iter().map(|p| p[3]).collect(),
+            norm2: centres.iter().map(|p| p[0] * p[0] + p[1] * p[1] + p[2] * p[2] + p[3] * p[3]).collect(),
+            radius: radii,
             prune: self.samples.iter().all(|s| (s.norm_squared() - 1.0).abs() <= 1e-12),
         };
         let l = self.som.lattice();
@@ -773,9 +794,16 @@ impl LearnedConstraint {
         let n = self.tangents_into(q, near, &mut buf);
         let t = &buf[..n];
         let p = min_norm(t)?;
-        let near = t.iter().copied().min_by(|a, b| a.norm().total_cmp(&b.norm()))?;
-        let floor = near.norm() - self.locality;
-        Some(if floor > p.norm() { near.scale(floor / near.norm()) } else { p })
+        // The shortest tangent (the first of equal norms), each norm once.
+        let (mut near, mut nn) = (t[0], t[0].norm());
+        for v in &t[1..] {
+            let n = v.norm();
+            if n.total_cmp(&nn) == std::cmp::Ordering::Less {
+                (near, nn) = (*v, n);
+            }
+        }
+        let floor = nn - self.locality;
+        Some(if floor > p.norm() { near.scale(floor / nn) } else { p })
     }
 
     fn margin_h(&self) -> f64 {

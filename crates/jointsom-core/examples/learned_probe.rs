@@ -2,6 +2,10 @@
 //! 5000 cone samples of 90 degrees, limb directions over the whole sphere):
 //! `cargo run --release --example learned_probe`. Prints a checksum of the
 //! answers so that speed changes can be checked not to change them.
+//! `-- REPEATS valid|invalid|correct` times one kind of query alone (for
+//! profiling); `JOINTSOM_PROBE_DATA=train.bin,queries.bin` reads raw
+//! little-endian f64 `(x, y, z, w)` rows instead of the built-in spiral and
+//! sphere; `JOINTSOM_PROBE_REACH` sets the reach.
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{Quat, Vec3};
 use jointsom_core::som::{train, SignMode, SomParams};
@@ -48,9 +52,7 @@ fn main() {
         let t = Instant::now();
         let mut c = 0;
         for _ in 0..reps {
-            if mode == "nearest" {
-                for &q in &set { std::hint::black_box(lc.probe_nearest(q)); }
-            } else if mode == "correct" {
+            if mode == "correct" {
                 for &q in &set { std::hint::black_box(lc.correct(q)); }
             } else {
                 c += set.iter().filter(|&&q| lc.is_valid(q)).count();
@@ -76,12 +78,6 @@ fn main() {
         best.1 = best.1.min(t.elapsed().as_secs_f64());
     }
     let (ins, outs): (Vec<Quat>, Vec<Quat>) = sphere.iter().partition(|&&q| lc.is_valid(q));
-    let mut fl: Vec<(f64, f64)> = outs.iter().map(|&q| lc.probe_floor(q)).collect();
-    fl.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let rejected = fl.iter().filter(|f| f.0 - lc.locality() > 0.5 * lc.h() + 1e-9).count();
-    println!("h {:.4} locality {:.4}; floor rejects {rejected} of {}; floor quantiles {:?}; R quantiles {:?}", lc.h(), lc.locality(), outs.len(),
-        [0.1, 0.25, 0.5, 0.75].map(|p| fl[(p * fl.len() as f64) as usize].0),
-        { let mut r: Vec<f64> = fl.iter().map(|f| f.1).collect(); r.sort_by(f64::total_cmp); [0.1, 0.5, 0.9, 1.0].map(|p| r[((p * r.len() as f64) as usize).min(r.len()-1)]) });
     for (name, set) in [("valid", &ins), ("invalid", &outs)] {
         let som = lc.som();
         let t = Instant::now();

@@ -56,6 +56,3 @@ fn main() {
         );
     }
 }
-
-#[allow(dead_code)]
-fn tie_stats() {}

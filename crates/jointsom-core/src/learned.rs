@@ -402,17 +402,6 @@ impl LearnedConstraint {
             .collect()
     }
 
-    #[doc(hidden)]
-    pub fn probe_nearest(&self, q: Quat) -> usize {
-        self.nearest(q, None).len
-    }
-
-    #[doc(hidden)]
-    pub fn probe_floor(&self, q: Quat) -> (f64, f64) {
-        let win = self.som.winner(q, SignMode::Nearest);
-        (self.angle_floor(q, &win), self.reach_radius[win.index as usize])
-    }
-
     /// A lower bound on the rotation angle from unit `q` to every sample
     /// of its candidate set, from the winner alone (see `reach_radius`):
     /// the chord bound `c = D - R`, as an angle `4 asin(c / 2)`.

@@ -267,9 +267,10 @@ pub fn argmin_sq_dist_screened_ties(
                 s.x.len() == n && s.y.len() == n && s.z.len() == n && s.w.len() == n,
                 "f32 weight arrays differ in length from the f64 ones"
             );
-            if let Some(t) = screen_slack(s.max_abs, q) {
+            let body = n - n % 16;
+            if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (16..=SCRATCH_KEYS).contains(&body)) {
                 // SAFETY: `Kernel::Avx512F32` exists only where AVX-512F was
-                // detected; lengths checked above.
+                // detected; lengths checked above; the keys fit the scratch.
                 return unsafe { avx512_f32::<true>(&w, &s, q, t) };
             }
         }
@@ -1055,8 +1056,14 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
             dw,
             _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx))),
         );
-        // (d & keep) | idx
-        _mm512_ternarylogic_epi32::<0xEA>(_mm512_castps_si512(d), keep, idx)
+        if TIES {
+            // Keys are the bare f32 bits (ordered like the values, d >= 0):
+            // the candidate list below finds the indices.
+            _mm512_castps_si512(d)
+        } else {
+            // (d & keep) | idx
+            _mm512_ternarylogic_epi32::<0xEA>(_mm512_castps_si512(d), keep, idx)
+        }
     };
     let iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let step = _mm512_set1_epi32(16);
@@ -1067,6 +1074,8 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
     let mut scratch = MaybeUninit::<KeyScratch>::uninit();
     let sp = scratch.as_mut_ptr().cast::<u32>();
     let keep_keys = body <= SCRATCH_KEYS;
+    // The bare keys of TIES need the scratch (the caller checks).
+    debug_assert!(!TIES || keep_keys);
     let mut o = 0;
     // Two copies of the loop, so the scratch test is not in the loop.
     if keep_keys {
@@ -1095,7 +1104,17 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
     let v = _mm512_min_epu32(v, _mm512_shuffle_epi32::<0x4E>(v));
     let v = _mm512_min_epu32(v, _mm512_shuffle_epi32::<0xB1>(v));
     let k_min = _mm_cvtsi128_si32(_mm512_castsi512_si128(v)) as u32;
-    let Some(tk) = key_threshold(k_min, bits, t32) else {
+    let tk = if TIES {
+        // Candidates: d32 <= m32 + T, the sum rounded and moved one ulp up.
+        if k_min >= f32::INFINITY.to_bits() {
+            None
+        } else {
+            Some((f32::from_bits(k_min) + t32).to_bits() + 1)
+        }
+    } else {
+        key_threshold(k_min, bits, t32)
+    };
+    let Some(tk) = tk else {
         return avx512(w, q);
     };
     let tkv = _mm512_set1_epi32(tk as i32);

@@ -119,13 +119,24 @@ def bench_training(q, repeats):
     section("training (single-threaded, 30 x 30, 5000 cone quaternions)")
     res = {}
     fit = lambda seed, **kw: js.QuaternionSOM(ROWS, COLS, random_state=seed, **kw).fit(q)  # noqa: E731
-    r4 = med(lambda: fit(0, max_epochs=10), repeats)
+    # Fits take tens of milliseconds, so many repeats are cheap; the
+    # winner-only phase is the difference of two fits, timed in
+    # interleaved pairs (so that a slow spell of the shared machine hits
+    # both) and taken as the median difference.
+    many = 5 * repeats
+    r4 = med(lambda: fit(0, max_epochs=10), many)
     res["r4_us"] = r4 / (10 * N) * 1e6
     full_model = fit(0)
     epochs = full_model.n_epochs_
-    t_full = med(lambda: fit(0), repeats)
-    t_30 = med(lambda: fit(0, max_epochs=30), repeats)
-    res["winner_only_us"] = (t_full - t_30) / ((epochs - 30) * N) * 1e6
+    t_full = med(lambda: fit(0), many)
+    diffs = []
+    for _ in range(many):
+        t = time.perf_counter()
+        fit(0)
+        mid = time.perf_counter()
+        fit(0, max_epochs=30)
+        diffs.append((mid - t) - (time.perf_counter() - mid))
+    res["winner_only_us"] = statistics.median(diffs) / ((epochs - 30) * N) * 1e6
     res["full_s"], res["epochs"] = t_full, epochs
     print(f"ours: radius-4 phase {res['r4_us']:.3f} us/presentation; winner-only phase "
           f"{res['winner_only_us']:.3f} us/presentation; full fit {t_full:.4f} s ({epochs} epochs)")

@@ -48,14 +48,21 @@ fn wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize
     let mut x = points[first];
     for _major in 0..(10 * points.len() + 10) {
         // The point most opposed to x; stop when none improves.
-        // (A plain loop; the same first minimum under `total_cmp`.)
-        let (mut j, mut xj) = (0, x.dot(points[0]));
-        for (i, p) in points.iter().enumerate().skip(1) {
-            let d = x.dot(*p);
-            if d.total_cmp(&xj) == std::cmp::Ordering::Less {
-                (j, xj) = (i, d);
+        // The first minimum under `total_cmp`, through its integer keys
+        // (`f64::total_cmp` compares exactly these), so that the dots are
+        // independent and the search is one integer compare per point.
+        let key = |d: f64| {
+            let b = d.to_bits() as i64;
+            b ^ (((b >> 63) as u64) >> 1) as i64
+        };
+        let (mut j, mut best) = (0, i64::MAX);
+        for (i, p) in points.iter().enumerate() {
+            let kd = key(x.dot(*p));
+            if kd < best {
+                (j, best) = (i, kd);
             }
         }
+        let xj = x.dot(points[j]);
         if xj >= x.norm_squared() - EPS * scale || corral[..m].contains(&j) || m == CORRAL {
             break;
         }

@@ -389,8 +389,10 @@ def main(argv=None):
     print(machine)
     q = js.sample_cone(N, 90, rng=0)
     tr = bench_training(q, repeats)
-    qr = bench_queries(tr["model"], n_queries, repeats)
-    lr = bench_learned(200_000 if not args.quick else 50_000, repeats)
+    # Queries take 0.1 s a run: twice the repeats, so that the medians
+    # ride out the shared machine's slow spells.
+    qr = bench_queries(tr["model"], n_queries, 2 * repeats)
+    lr = bench_learned(200_000 if not args.quick else 50_000, 2 * repeats)
     sr = bench_single(tr["model"])
     g = bench_growth(args.quick)
     growth_plot(g, args.out.parent / "growth.png")

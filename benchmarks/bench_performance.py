@@ -6,7 +6,8 @@ map) unless a row says otherwise:
 
 * training per pattern presentation, radius-4 phase (epochs 0-9) and
   winner-only phase (epochs 30 to convergence, timed as a full fit minus a
-  30-epoch fit with the same seed: the first 30 epochs are identical);
+  30-epoch fit with the same seed, whose first 30 epochs are identical:
+  the median difference of interleaved pairs);
 * a full headline fit to convergence against MiniSom running the same
   epochs and against a numba implementation of the same algorithm (the
   paper's schedule, box neighbourhood, per-pattern updates, strict winner),
@@ -176,7 +177,7 @@ def bench_queries(model, n_queries, repeats):
     from scipy.spatial import cKDTree
 
     section(f"winner queries and corrections, {n_queries:,} uniform-sphere quaternions")
-    res = {}
+    res = {"n_label": "1M" if n_queries == 1_000_000 else f"{n_queries:,}"}
     qs = js.sample_sphere(n_queries, rng=1)
     W = np.ascontiguousarray(model.prototypes_)
     tree = cKDTree(W)
@@ -350,9 +351,9 @@ def table(tr, qr, lr, sr, g):
     add("full headline fit (s) vs numba, same algorithm and random stream", f"{tr['full_s']:.4f}",
         f"{tr['numba_s']:.4f}", tr["numba_s"] / tr["full_s"], "> 1x")
     for mode in ("strict", "nearest"):
-        add(f"winner queries/s, 1M, sign={mode}, 2 cores vs cKDTree", f"{qr[f'{mode}_ours']:,.0f}",
+        add(f"winner queries/s, {qr['n_label']}, sign={mode}, 2 cores vs cKDTree", f"{qr[f'{mode}_ours']:,.0f}",
             f"{qr[f'{mode}_ckdtree']:,.0f}", qr[f"{mode}_ours"] / qr[f"{mode}_ckdtree"], ">= 10M/s")
-        add(f"paper-mode corrections/s, 1M, sign={mode}, 2 cores vs NumPy argmin", f"{qr[f'{mode}_ours_correct']:,.0f}",
+        add(f"paper-mode corrections/s, {qr['n_label']}, sign={mode}, 2 cores vs NumPy argmin", f"{qr[f'{mode}_ours_correct']:,.0f}",
             f"{qr[f'{mode}_numpy']:,.0f}", qr[f"{mode}_ours_correct"] / qr[f"{mode}_numpy"], ">= 10M/s")
         add(f"winner queries/s, sign={mode}, 1 thread vs 2", f"{qr[f'{mode}_ours_1thread']:,.0f}",
             f"{qr[f'{mode}_ours']:,.0f}", qr[f"{mode}_ours_1thread"] / qr[f"{mode}_ours"], "")

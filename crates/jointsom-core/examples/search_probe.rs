@@ -38,15 +38,30 @@ fn main() {
         for q in data.iter().take(1000) {
             let d: Vec<f64> = protos.iter().map(|p| { let a = p.to_array(); let b = q.to_array(); (0..4).map(|k| (a[k]-b[k])*(a[k]-b[k])).sum::<f64>() }).collect();
             let m = d.iter().cloned().fold(f64::INFINITY, f64::min);
+            let within = |v: f64| v <= m + 1.2e-4;
             exact += d.iter().filter(|&&v| v == m).count();
-            near += d.iter().filter(|&&v| v <= m + 1.2e-4).count();
-            let mut r = 0; let mut last = [f64::NAN;4];
-            for (i, p) in protos.iter().enumerate() { if d[i] <= m + 1.2e-4 { if p.to_array() != last { r += 1; last = p.to_array(); } } }
+            near += d.iter().filter(|&&v| within(v)).count();
+            // Runs of candidates (in index order) with bit-identical weights.
+            let mut r = 0;
+            let mut last = [f64::NAN; 4];
+            for (p, _) in protos.iter().zip(&d).filter(|(_, &v)| within(v)) {
+                if p.to_array() != last {
+                    r += 1;
+                    last = p.to_array();
+                }
+            }
             runs += r;
+            // Candidates per lane of a 16-lane screen block.
             let mut lanes = [0usize; 16];
-            for i in 0..d.len() { if d[i] <= m + 1.2e-4 { lanes[i % 16] += 1; } }
+            for (i, _) in d.iter().enumerate().filter(|(_, &v)| within(v)) {
+                lanes[i % 16] += 1;
+            }
             let mx = *lanes.iter().max().unwrap();
-            if mx <= 1 { one += 1; } else if mx <= 2 { two += 1; }
+            if mx <= 1 {
+                one += 1;
+            } else if mx <= 2 {
+                two += 1;
+            }
         }
         println!("  per query: {:.1} exact ties, {:.1} within T, {:.1} distinct-weight runs; max per lane 1: {one}, 2: {two} of 1000", exact as f64/1000.0, near as f64/1000.0, runs as f64/1000.0);
         println!(

@@ -1250,9 +1250,9 @@ unsafe fn merge_two_avx512(
     }
 }
 
-/// The squared norms of the weights rounded to f32 (`fl32(x^2 + y^2 + z^2
-/// + w^2)`, the sum in f64), for [`winner_dot_screened`]; padding (any
-/// non-finite node) gets +inf.
+/// The squared norms of the weights rounded to f32
+/// (`fl32(x^2 + y^2 + z^2 + w^2)`, the sum in f64), for
+/// [`winner_dot_screened`]; padding (any non-finite node) gets +inf.
 pub fn norms32(w: Weights<'_>) -> Vec<f32> {
     (0..w.x.len())
         .map(|i| {

@@ -178,7 +178,9 @@ fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
     out.len = (out.len + 1).min(k);
 }
 
-/// What [`LearnedConstraint::test`] found.
+/// What [`LearnedConstraint::test`] found. (The invalid variant carries a
+/// `Nearest`, under 1 KiB, by value: one per query, no allocation.)
+#[allow(clippy::large_enum_variant)]
 enum Test {
     Valid,
     /// Invalid; the k nearest and the hull offset when they were computed.

@@ -135,7 +135,66 @@ pub struct LearnedConstraint {
     /// in the neighbour scan; `prune` is false when a sample is not unit
     /// to 1e-12 (the bound assumes unit samples).
     nodes: NodeBounds,
+    /// The validity test's shortcut thresholds for the current margin
+    /// (see [`Shortcuts`]).
+    cuts: Shortcuts,
 }
+
+/// An angle threshold `theta` as the tests `angle <= theta` need it
+/// without log maps: the angle of `r` (sign-aligned, `w >= 0`) is
+/// `2 atan2(|v|, w)`, so `angle <= theta` is `|v|^2 <= w^2 tan^2(theta/2)`
+/// for `theta` in `[0, pi)`.
+#[derive(Clone, Copy, Debug, Default)]
+enum Threshold {
+    #[default]
+    Never,
+    Always,
+    Tan2(f64),
+}
+
+impl Threshold {
+    fn new(theta: f64) -> Self {
+        if theta.is_nan() || theta < 0.0 {
+            Threshold::Never
+        } else if theta >= std::f64::consts::PI {
+            Threshold::Always
+        } else {
+            let t = (theta / 2.0).tan();
+            Threshold::Tan2(t * t)
+        }
+    }
+
+    /// Whether the rotation angle from `q` to `s` is at most the threshold
+    /// (to rounding, about 1e-16 relative; callers keep a margin).
+    #[inline]
+    fn admits(self, q: Quat, s: Quat) -> bool {
+        match self {
+            Threshold::Never => false,
+            Threshold::Always => true,
+            Threshold::Tan2(t2) => {
+                let r = q.conjugate() * s;
+                let v2 = r.x * r.x + r.y * r.y + r.z * r.z;
+                v2 <= r.w * r.w * t2
+            }
+        }
+    }
+}
+
+/// The thresholds of the validity test's shortcuts, from `lim = margin_h +
+/// BOUNDARY_TOL` and `SAFE`: accept when a candidate is within `lim -
+/// SAFE`; reject when the nearest is beyond `lim + SAFE + locality`, or
+/// when the winner's chord bound exceeds that angle's chord `2 sin(theta
+/// / 4)` (`None`: never).
+#[derive(Clone, Copy, Debug, Default)]
+struct Shortcuts {
+    accept: Threshold,
+    reject: Threshold,
+    reject_chord: Option<f64>,
+}
+
+/// The rounding room of the shortcuts: they only fire where the full test
+/// is at least this far from the margin, so they agree with it.
+const SAFE: f64 = 1e-12;
 
 #[derive(Clone, Debug, Default)]
 struct NodeBounds {
@@ -260,6 +319,7 @@ impl LearnedConstraint {
             by_node,
             reach_radius: Vec::new(),
             nodes: NodeBounds::default(),
+            cuts: Shortcuts::default(),
         };
         c.reach_radius = c.reach_radii();
         // h: median angle from each sample to its nearest other sample;
@@ -290,6 +350,7 @@ impl LearnedConstraint {
         kth.sort_by(f64::total_cmp);
         c.h = if nn.is_empty() { 0.0 } else { nn[nn.len() / 2] };
         c.locality = if kth.is_empty() { f64::INFINITY } else { kth[(kth.len() * 95 / 100).min(kth.len() - 1)] };
+        c.cuts = c.shortcuts();
         c.boundary = (0..c.samples.len())
             .filter(|&i| {
                 let x = c.samples[i];
@@ -313,7 +374,19 @@ impl LearnedConstraint {
     pub fn set_margin(&mut self, margin: f64) -> Result<()> {
         LearnedParams { margin, ..self.params }.check()?;
         self.params.margin = margin;
+        self.cuts = self.shortcuts();
         Ok(())
+    }
+
+    /// [`Shortcuts`] for the current margin, `h` and locality.
+    fn shortcuts(&self) -> Shortcuts {
+        let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL;
+        let far = lim + SAFE + self.locality;
+        Shortcuts {
+            accept: Threshold::new(lim - SAFE),
+            reject: Threshold::new(far),
+            reject_chord: (far < std::f64::consts::PI).then(|| 2.0 * (far / 4.0).sin()),
+        }
     }
 
     /// The median nearest-neighbour angle of the samples, radians.
@@ -407,18 +480,21 @@ impl LearnedConstraint {
     /// A lower bound on the rotation angle from unit `q` to every sample
     /// of its candidate set, from the winner alone (see `reach_radius`):
     /// the chord bound `c = D - R`, as an angle `4 asin(c / 2)`.
+    #[cfg(test)]
     fn angle_floor(&self, q: Quat, win: &crate::som::Winner) -> f64 {
+        4.0 * (self.chord_floor(q, win) / 2.0).min(1.0).asin()
+    }
+
+    /// The chord form of [`Self::angle_floor`] (0 when there is no bound).
+    #[inline]
+    fn chord_floor(&self, q: Quat, win: &crate::som::Winner) -> f64 {
         let c = win.dist2.sqrt() - self.reach_radius[win.index as usize];
         if c <= 0.0 || !c.is_finite() {
             return 0.0;
         }
         // Unit samples and a unit q are at most 2 apart; keep the rounding
         // of |q| out of the bound.
-        let c = c - 1e-12 - 4.0 * (q.norm() - 1.0).abs();
-        if c <= 0.0 {
-            return 0.0;
-        }
-        4.0 * (c / 2.0).min(1.0).asin()
+        (c - 1e-12 - 4.0 * (q.norm() - 1.0).abs()).max(0.0)
     }
 
     /// The winner's own sample nearest to `q` (largest `|q.s|`, lowest
@@ -822,18 +898,19 @@ impl LearnedConstraint {
         // at most the nearest sample's angle `d1` (a vertex of the hull)
         // and at least `d1 - locality` (the floor). `SAFE` keeps rounding
         // (near-ties of the nearest, the min-norm solver) out of both; the
-        // band between them takes the full test.
-        const SAFE: f64 = 1e-12;
+        // band between them takes the full test. The angles are compared
+        // without log maps (`Threshold`).
+        let cuts = self.cuts;
         // Before any scan of the samples: every candidate is at least the
         // winner's bound away, so `d1` is too; and any one candidate's
         // angle bounds `d1` from above (the winner's own samples are
         // candidates, and usually hold the nearest).
         let win = self.som.winner(q, SignMode::Nearest);
-        if self.angle_floor(q, &win) - self.locality > lim + SAFE {
+        if cuts.reject_chord.is_some_and(|c| self.chord_floor(q, &win) > c) {
             return Test::Invalid { near: None, offset: None };
         }
         if let Some(j) = self.nearest_own(q, win.index as usize) {
-            if tangent(q, self.samples[j as usize]).norm() <= lim - SAFE {
+            if cuts.accept.admits(q, self.samples[j as usize]) {
                 return Test::Valid;
             }
         }
@@ -841,11 +918,11 @@ impl LearnedConstraint {
         if near.len == 0 {
             return Test::Invalid { near: Some(near), offset: None };
         }
-        let d1 = tangent(q, self.samples[near.index[0] as usize]).norm();
-        if d1 <= lim - SAFE {
+        let nearest = self.samples[near.index[0] as usize];
+        if cuts.accept.admits(q, nearest) {
             return Test::Valid;
         }
-        if d1 - self.locality > lim + SAFE {
+        if !cuts.reject.admits(q, nearest) {
             return Test::Invalid { near: Some(near), offset: None };
         }
         // Inside the hull (distance 0) needs no log maps: whether the
@@ -1082,6 +1159,13 @@ mod tests {
                 if full { inside += 1 } else { outside += 1 }
             }
             assert!(inside > 300 && outside > 300, "{inside} inside, {outside} outside");
+            // A margin changed after the fit moves the shortcuts with it.
+            let mut c = c;
+            c.set_margin(if margin > 0.0 { margin * 0.2 } else { 1.5 }).unwrap();
+            let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
+            for &q in queries.iter().step_by(5) {
+                assert_eq!(c.is_valid(q), c.hull_distance(q) <= lim, "after set_margin, q {q:?}");
+            }
         }
     }
 
@@ -1146,6 +1230,33 @@ mod tests {
             }
             assert!(moved > 300, "{moved}");
         }
+    }
+
+    #[test]
+    fn angle_thresholds_match_the_log_map() {
+        // `Threshold::admits` against the tangent norm, away from the
+        // threshold by more than rounding; and the edge cases.
+        let qs = random_quats(400, 31);
+        let mut checked = 0;
+        for theta in [0.0, 1e-6, 0.01, 0.3, 1.0, 2.0, 3.0, 3.14] {
+            let t = Threshold::new(theta);
+            for (a, b) in qs.iter().zip(qs.iter().rev()) {
+                // Pairs at every distance, including tiny ones.
+                for s in [*b, exp_at(*a, Vec3::new(1e-7, -2e-7, 3e-7)), exp_at(*a, Vec3::new(0.2, 0.1, -0.05)), -*a] {
+                    let angle = tangent(*a, s).norm();
+                    if (angle - theta).abs() > 1e-12 {
+                        assert_eq!(t.admits(*a, s), angle <= theta, "theta {theta} angle {angle}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 10_000);
+        let (q, s) = (Quat::IDENTITY, Quat::from_axis_angle(Vec3::X, std::f64::consts::PI));
+        assert!(Threshold::new(std::f64::consts::PI).admits(q, s));
+        assert!(!Threshold::new(-1e-9).admits(q, q));
+        assert!(!Threshold::new(f64::NAN).admits(q, q));
+        assert!(Threshold::new(0.0).admits(q, -q));
     }
 
     #[test]

@@ -565,14 +565,16 @@ impl LearnedConstraint {
     /// Which of the nodes `first..first + count` (at most 64) may hold a
     /// sample that enters the running `k` nearest, as bits (bit `i` for
     /// node `first + i`): all of them until `k` are held. A node is left out
-    /// when even the nearest point of its ball (weight `w`, chord radius
+    /// when even the nearest point of its ball (centre `w`, chord radius
     /// `rho`) is too far: `|q -+ w| - rho > T`, where `T` is the chord of
-    /// the current `k`-th key `-|q.s_k|`, less 1e-12, as `|q.s| = 1 -
-    /// chord^2 / 2` for unit `q` and `s`. The margins (1e-12 on the key, and
-    /// relative and absolute 1e-12 on the squared test) dwarf the rounding
-    /// of the keys and of `|q -+ w|^2 = |w|^2 + |q|^2 - 2 |q.w|` (about
-    /// 1e-15), so a node left out holds only samples whose computed key
-    /// is above the `k`-th: the set found is the same.
+    /// the current `k`-th key `-|q.s_k|`, less 1e-12: for a unit sample
+    /// `s`, `|q.s| = (|q|^2 + 1 - chord^2) / 2`, so `T^2 = |q|^2 + 1 - 2
+    /// |q.s_k| + 2e-12` (any `q`; `2 (1 - |q.s_k|)` when `q` is unit). The
+    /// margins (1e-12 on the key, and relative and absolute 1e-12 on the
+    /// squared test) dwarf the rounding of the keys and of `|q -+ w|^2 =
+    /// |w|^2 + |q|^2 - 2 |q.w|` (about 1e-15 for unit-scale `q`), so a node
+    /// left out holds only samples whose computed key is above the k-th:
+    /// the set found is the same.
     #[inline]
     fn scan_mask(&self, q: Quat, qq: f64, first: usize, count: usize, k: usize, out: &Nearest) -> u64 {
         let all = if count >= 64 { u64::MAX } else { (1u64 << count) - 1 };
@@ -580,7 +582,10 @@ impl LearnedConstraint {
             return all;
         }
         let worst_dot = -out.keys[k - 1];
-        let t = (2.0 * (1.0 - worst_dot) + 2e-12).max(2e-12).sqrt();
+        let t = (qq + 1.0 - 2.0 * worst_dot + 2e-12 * qq.max(1.0)).max(2e-12).sqrt();
+        if !t.is_finite() {
+            return all;
+        }
         let nb = &self.nodes;
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -1125,6 +1130,11 @@ mod tests {
                 assert!(c.nodes.prune);
                 let mut queries = random_quats(300, 7 + k as u64);
                 queries.extend(data.iter().step_by(37).copied());
+                // Off unit length too (outside the documented precondition,
+                // but the scan should still be the plain definition).
+                let scaled: Vec<Quat> =
+                    queries.iter().step_by(3).zip([0.5, 3.0].iter().cycle()).map(|(q, &f)| Quat::from_xyzw(q.x * f, q.y * f, q.z * f, q.w * f)).collect();
+                queries.extend(scaled);
                 for (i, &q) in queries.iter().enumerate() {
                     let skip = (i % 3 == 0).then_some((i * 7 % data.len()) as u32);
                     let got = c.nearest(q, skip);

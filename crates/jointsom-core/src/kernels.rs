@@ -280,21 +280,24 @@ pub fn argmin_sq_dist_screened_ties(
 
 /// Moves a box of nodes towards `x` by `lr`: for each of `rows` runs of
 /// `len` nodes starting at `start + r * stride`, and each of the four
-/// columns, `w[i] += lr * (x_c - w[i])` and `f[i] = w[i] as f32`. The
-/// arithmetic is the scalar one lane by lane (no fused multiply-add), so
-/// every kernel leaves bit-identical weights. One call moves a whole
-/// lattice neighbourhood (one layer of it), so the vector code keeps its
-/// constants in registers across the rows and writes each row's f32 copy
-/// with one store per 16 nodes.
+/// columns, `w[i] += lr * (x_c - w[i])` and `f[i] = w[i] as f32`; then
+/// `norms[i]` becomes the squared norm of the f32 copies in f32 arithmetic
+/// (see [`Norms32`] for what it promises). The weights' arithmetic is the
+/// scalar one lane by lane (no fused multiply-add), so every kernel leaves
+/// bit-identical weights. One call moves a whole lattice neighbourhood
+/// (one layer of it), so the vector code keeps its constants in registers
+/// across the rows and writes each row's f32 copies with one store per 16
+/// nodes and column.
 ///
 /// # Panics
-/// If the eight slices differ in length, or the box reaches past them.
+/// If the nine slices differ in length, or the box reaches past them.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 pub fn nudge_box(
     kernel: Kernel,
-    w: [&mut [f64]; 4],
-    f: [&mut [f32]; 4],
+    mut w: [&mut [f64]; 4],
+    mut f: [&mut [f32]; 4],
+    norms: &mut [f32],
     x: [f64; 4],
     lr: f64,
     start: usize,
@@ -303,7 +306,10 @@ pub fn nudge_box(
     len: usize,
 ) {
     let n = w[0].len();
-    assert!(w.iter().all(|c| c.len() == n) && f.iter().all(|c| c.len() == n), "columns differ in length");
+    assert!(
+        w.iter().all(|c| c.len() == n) && f.iter().all(|c| c.len() == n) && norms.len() == n,
+        "columns differ in length"
+    );
     if rows == 0 || len == 0 {
         return;
     }
@@ -313,9 +319,9 @@ pub fn nudge_box(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: these kernels exist only where AVX-512F was detected;
         // the box was checked to lie inside every column.
-        Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, x, lr, start, stride, rows, len) },
+        Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, norms, x, lr, start, stride, rows, len) },
         _ => {
-            for ((w, f), xc) in w.into_iter().zip(f).zip(x) {
+            for ((w, f), xc) in w.iter_mut().zip(f.iter_mut()).zip(x) {
                 for r in 0..rows {
                     let o = start + r * stride;
                     for (wi, fi) in w[o..o + len].iter_mut().zip(f[o..o + len].iter_mut()) {
@@ -324,9 +330,32 @@ pub fn nudge_box(
                     }
                 }
             }
+            for r in 0..rows {
+                let o = start + r * stride;
+                for i in o..o + len {
+                    norms[i] = norm32([f[0][i], f[1][i], f[2][i], f[3][i]]);
+                }
+            }
         }
     }
 }
+
+/// The squared norm of an f32 copy, in f32: `((x^2 + y^2) + z^2) + w^2`.
+/// The vector code fuses the multiply-adds; both are within the bound of
+/// [`Norms32`].
+#[inline]
+pub fn norm32(f: [f32; 4]) -> f32 {
+    f[0] * f[0] + f[1] * f[1] + f[2] * f[2] + f[3] * f[3]
+}
+
+/// Per node, the squared norm of its f32 copy computed in f32 (plain or
+/// fused, [`norm32`]), `+inf` or NaN for padding: within `24 u M^2` of the
+/// f64 weights' squared norm (`u = 2^-24`, `M` bounding the components;
+/// the copies change each square by at most `(2u + u^2) M^2`, four f32
+/// roundings of partial sums at most `4 M^2` add `16 u M^2`). Used by
+/// [`argmin_sq_dist_ties_dot`].
+#[derive(Clone, Copy)]
+pub struct Norms32<'a>(pub &'a [f32]);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
@@ -334,6 +363,31 @@ pub fn nudge_box(
 unsafe fn nudge_box_avx512(
     w: [&mut [f64]; 4],
     f: [&mut [f32]; 4],
+    norms: &mut [f32],
+    x: [f64; 4],
+    lr: f64,
+    start: usize,
+    stride: usize,
+    rows: usize,
+    len: usize,
+) {
+    if lr == 1.0 {
+        // `1.0 * v` is `v`, bit for bit: the same arithmetic without the
+        // product (the paper's first phase).
+        nudge_rows_avx512::<true>(w, f, norms, x, lr, start, stride, rows, len);
+    } else {
+        nudge_rows_avx512::<false>(w, f, norms, x, lr, start, stride, rows, len);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn nudge_rows_avx512<const UNIT: bool>(
+    w: [&mut [f64]; 4],
+    f: [&mut [f32]; 4],
+    norms: &mut [f32],
     x: [f64; 4],
     lr: f64,
     start: usize,
@@ -343,32 +397,43 @@ unsafe fn nudge_box_avx512(
 ) {
     use std::arch::x86_64::*;
     let lv = _mm512_set1_pd(lr);
-    for ((w, f), xc) in w.into_iter().zip(f).zip(x) {
-        let xv = _mm512_set1_pd(xc);
-        let (wp, fp) = (w.as_mut_ptr(), f.as_mut_ptr());
-        for r in 0..rows {
-            let row = start + r * stride;
-            let mut o = 0;
-            while o < len {
-                let m = len - o;
-                let k: u16 = if m >= 16 { 0xFFFF } else { (1u16 << m) - 1 };
-                let (klo, khi) = (k as u8, (k >> 8) as u8);
+    let xv = x.map(|c| _mm512_set1_pd(c));
+    let wp = w.map(|c| c.as_mut_ptr());
+    let fp = f.map(|c| c.as_mut_ptr());
+    let np = norms.as_mut_ptr();
+    // Row by row, the four columns together (their loads and stores
+    // overlap; one mask per block).
+    for r in 0..rows {
+        let row = start + r * stride;
+        let mut o = 0;
+        while o < len {
+            let m = len - o;
+            let k: u16 = if m >= 16 { 0xFFFF } else { (1u16 << m) - 1 };
+            let (klo, khi) = (k as u8, (k >> 8) as u8);
+            let mut copies = [_mm512_setzero_ps(); 4];
+            for c in 0..4 {
                 // SAFETY: lanes at or past `len` are masked off; the box
                 // lies inside the columns (checked by the caller).
-                let p = wp.add(row + o);
+                let p = wp[c].add(row + o);
                 let a = _mm512_maskz_loadu_pd(klo, p);
                 let b = _mm512_maskz_loadu_pd(khi, p.add(8));
-                let a = _mm512_add_pd(a, _mm512_mul_pd(lv, _mm512_sub_pd(xv, a)));
-                let b = _mm512_add_pd(b, _mm512_mul_pd(lv, _mm512_sub_pd(xv, b)));
+                let (da, db) = (_mm512_sub_pd(xv[c], a), _mm512_sub_pd(xv[c], b));
+                let (da, db) = if UNIT { (da, db) } else { (_mm512_mul_pd(lv, da), _mm512_mul_pd(lv, db)) };
+                let a = _mm512_add_pd(a, da);
+                let b = _mm512_add_pd(b, db);
                 _mm512_mask_storeu_pd(p, klo, a);
                 _mm512_mask_storeu_pd(p.add(8), khi, b);
                 let ab = _mm512_insertf64x4::<1>(
                     _mm512_castps_pd(_mm512_castps256_ps512(_mm512_cvtpd_ps(a))),
                     _mm256_castps_pd(_mm512_cvtpd_ps(b)),
                 );
-                _mm512_mask_storeu_ps(fp.add(row + o), k, _mm512_castpd_ps(ab));
-                o += 16;
+                copies[c] = _mm512_castpd_ps(ab);
+                _mm512_mask_storeu_ps(fp[c].add(row + o), k, copies[c]);
             }
+            let [cx, cy, cz, cw] = copies;
+            let sq = _mm512_fmadd_ps(cw, cw, _mm512_fmadd_ps(cz, cz, _mm512_fmadd_ps(cy, cy, _mm512_mul_ps(cx, cx))));
+            _mm512_mask_storeu_ps(np.add(row + o), k, sq);
+            o += 16;
         }
     }
 }
@@ -1171,21 +1236,9 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
                 cnt += usize::from(c != 0);
                 o += 16;
             }
-            for e in 0..cnt {
-                // SAFETY: entries below cnt were written above.
-                let (blk, c) = lp.add(e).read();
-                let o = blk as usize * 16;
-                let (lo, hi) = (c as u8, (c >> 8) as u8);
-                let d = dist(o);
-                let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lo, d, b0);
-                b0 = _mm512_mask_blend_pd(lt, b0, d);
-                i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
-                let d = dist(o + 8);
-                let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(hi, d, b1);
-                b1 = _mm512_mask_blend_pd(lt, b1, d);
-                i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64 + 8)));
-            }
-            return scalar(*w, q, body, merge_two_avx512(b0, b1, i0, i1));
+            // SAFETY: entries below cnt were written above; every listed
+            // block lies below body.
+            return verify_listed(w, q, std::slice::from_raw_parts(lp, cnt), body);
         }
         let mut idx = iota;
         let mut o = 0;
@@ -1218,6 +1271,169 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
     };
     // The unscreened tail (fewer than 16 nodes, higher indices) exactly.
     scalar(*w, q, body, best)
+}
+
+/// [`argmin_sq_dist_screened_ties`] with a cheaper screen: the key of a
+/// node is `|w|^2 - 2 w.q` in f32 (`norms` from [`Norms32`]), four fused
+/// multiply-adds per 16 nodes instead of eight operations; it differs from
+/// the squared distance by `|q|^2`, the same for every node, so the same
+/// nodes are near the smallest. The same answer, bit for bit.
+///
+/// Error bound (as in [`screen_slack`], `u = 2^-24`): the norms are within
+/// `24 u M^2`; the f32 copies of `w` and `q` change each product `w_c q_c`
+/// by at most `(2u + u^2) M^2`, so `2 w.q` by `16 u M^2`; the four fused
+/// steps round partial sums of at most `4 M^2 + 8 M^2` by `48 u M^2`: in
+/// all `E = 88 u M^2 + O(u^2 M^2)`, and candidates within `T = 2048 u M^2
+/// > 2E` of the smallest key contain the winner. Padding (infinite copies)
+/// gives NaN or `+inf` keys, never candidates.
+///
+/// # Panics
+/// If the arrays differ in length.
+#[inline]
+pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>, norms: Norms32<'_>, q: [f64; 4]) -> (usize, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx512F32 {
+        let n = w.x.len();
+        assert!(
+            w.y.len() == n && w.z.len() == n && w.w.len() == n,
+            "weight arrays differ in length"
+        );
+        assert!(
+            s.x.len() == n && s.y.len() == n && s.z.len() == n && s.w.len() == n && norms.0.len() == n,
+            "f32 weight arrays or norms differ in length from the f64 ones"
+        );
+        let body = n - n % 16;
+        if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (16..=SCRATCH_KEYS).contains(&body)) {
+            // SAFETY: `Kernel::Avx512F32` exists only where AVX-512F was
+            // detected; lengths checked above; the keys fit the scratch.
+            if let Some(r) = unsafe { avx512_ties_dot(&w, &s, norms.0, q, t) } {
+                return r;
+            }
+        }
+    }
+    argmin_sq_dist_screened_ties(kernel, w, Some(s), q)
+}
+
+/// The body of [`argmin_sq_dist_ties_dot`]; `None` when no key is finite.
+///
+/// # Safety
+/// AVX-512F; every array has length `n` with `16 <= n - n % 16 <=
+/// SCRATCH_KEYS`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn avx512_ties_dot(w: &Weights<'_>, s: &Weights32<'_>, norms: &[f32], q: [f64; 4], slack: f64) -> Option<(usize, f64)> {
+    use std::arch::x86_64::*;
+    let n = w.x.len();
+    let body = n - n % 16;
+    debug_assert!((16..=SCRATCH_KEYS).contains(&body));
+    // -2 q, rounded to f32 (the doubling is exact).
+    let m2q = q.map(|c| _mm512_set1_ps(-2.0 * c as f32));
+    let mut scratch = MaybeUninit::<KeyScratch>::uninit();
+    let sp = scratch.as_mut_ptr().cast::<f32>();
+    let key = |o: usize| {
+        // SAFETY: callers keep o + 16 <= body <= n, every array's length;
+        // the scratch holds SCRATCH_KEYS >= body keys.
+        let k = _mm512_fmadd_ps(
+            _mm512_loadu_ps(s.w.as_ptr().add(o)),
+            m2q[3],
+            _mm512_fmadd_ps(
+                _mm512_loadu_ps(s.z.as_ptr().add(o)),
+                m2q[2],
+                _mm512_fmadd_ps(
+                    _mm512_loadu_ps(s.y.as_ptr().add(o)),
+                    m2q[1],
+                    _mm512_fmadd_ps(_mm512_loadu_ps(s.x.as_ptr().add(o)), m2q[0], _mm512_loadu_ps(norms.as_ptr().add(o))),
+                ),
+            ),
+        );
+        _mm512_store_ps(sp.add(o), k);
+        k
+    };
+    // min_ps gives its second operand when either is NaN: NaN keys
+    // (padding) never lower a minimum. Four running minima, because
+    // min_ps takes four cycles and one chain would be the loop's bound.
+    let mut m = [_mm512_set1_ps(f32::INFINITY); 4];
+    let mut o = 0;
+    while o + 64 <= body {
+        for (j, mj) in m.iter_mut().enumerate() {
+            *mj = _mm512_min_ps(key(o + 16 * j), *mj);
+        }
+        o += 64;
+    }
+    while o < body {
+        m[0] = _mm512_min_ps(key(o), m[0]);
+        o += 16;
+    }
+    let m1 = _mm512_min_ps(_mm512_min_ps(m[0], m[1]), _mm512_min_ps(m[2], m[3]));
+    let k_min = _mm512_reduce_min_ps(m1);
+    if !k_min.is_finite() {
+        return None;
+    }
+    // Candidates: key <= k_min + T, the sum in f64 rounded up to f32.
+    let t = k_min as f64 + slack;
+    let mut t32 = t as f32;
+    if (t32 as f64) < t {
+        t32 = t32.next_up();
+    }
+    let tv = _mm512_set1_ps(t32);
+    // The candidate blocks, listed without a branch per block, then
+    // measured exactly, as in `avx512_f32`.
+    let mut list = MaybeUninit::<[(u16, u16); SCRATCH_KEYS / 16]>::uninit();
+    let lp = list.as_mut_ptr().cast::<(u16, u16)>();
+    let mut cnt = 0usize;
+    let mut o = 0;
+    while o < body {
+        let c = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(_mm512_load_ps(sp.add(o)), tv);
+        // SAFETY: cnt <= o / 16 < SCRATCH_KEYS / 16.
+        lp.add(cnt).write(((o / 16) as u16, c));
+        cnt += usize::from(c != 0);
+        o += 16;
+    }
+    // SAFETY: entries below cnt were written above, all below body.
+    Some(verify_listed(w, q, std::slice::from_raw_parts(lp, cnt), body))
+}
+
+/// The exact winner among the listed candidates (`(block of 16, lane
+/// mask)`, blocks in increasing order below `body`), kept as the f64
+/// kernel keeps them (lane-wise best, then lowest index), then the scalar
+/// tail from `body`. Both halves of a block are always measured.
+///
+/// # Safety
+/// AVX-512F; `16 * (block + 1) <= body <= n` for every entry.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn verify_listed(w: &Weights<'_>, q: [f64; 4], list: &[(u16, u16)], body: usize) -> (usize, f64) {
+    use std::arch::x86_64::*;
+    let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
+    let dist = |o: usize| {
+        // SAFETY: o + 8 <= body <= n (the caller's promise).
+        let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
+        let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
+        let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
+        let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
+        _mm512_add_pd(
+            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
+            _mm512_mul_pd(dw, dw),
+        )
+    };
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let none = _mm512_set1_epi64(-1);
+    let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
+    let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+    for &(blk, c) in list {
+        let o = blk as usize * 16;
+        let (lo, hi) = (c as u8, (c >> 8) as u8);
+        let d = dist(o);
+        let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lo, d, b0);
+        b0 = _mm512_mask_blend_pd(lt, b0, d);
+        i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+        let d = dist(o + 8);
+        let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(hi, d, b1);
+        b1 = _mm512_mask_blend_pd(lt, b1, d);
+        i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64 + 8)));
+    }
+    scalar(*w, q, body, merge_two_avx512(b0, b1, i0, i1))
 }
 
 /// Two lane-wise (distance, index) accumulators to one answer: the
@@ -1493,6 +1709,17 @@ mod tests {
                 assert_eq!(argmin_sq_dist(k, self.w(), q).0, want.0);
                 let tied = argmin_sq_dist_screened_ties(k, self.w(), Some(self.s()), q);
                 assert_eq!((tied.0, tied.1.to_bits()), (want.0, want.1.to_bits()), "ties variant, kernel {} {what}", k.name());
+                // The dot-product screen, with the norms as the training
+                // keeps them and, as another value within the bound of
+                // `Norms32`, the f64 norm rounded.
+                let n = self.f[0].len();
+                let plain: Vec<f32> = (0..n).map(|i| norm32([0, 1, 2, 3].map(|c| self.s[c][i]))).collect();
+                let rounded: Vec<f32> =
+                    (0..n).map(|i| [0, 1, 2, 3].iter().map(|&c| self.f[c][i] * self.f[c][i]).sum::<f64>() as f32).collect();
+                for norms in [&plain, &rounded] {
+                    let dot = argmin_sq_dist_ties_dot(k, self.w(), self.s(), Norms32(norms), q);
+                    assert_eq!((dot.0, dot.1.to_bits()), (want.0, want.1.to_bits()), "dot ties variant, kernel {} {what}", k.name());
+                }
             }
         }
     }
@@ -1770,12 +1997,24 @@ mod tests {
                         let mut f: [Column<f32>; 4] = init.clone().map(|v| Column::padded(v.iter().map(|&c| c as f32), n, 0.0));
                         let [w0, w1, w2, w3] = &mut w;
                         let [f0, f1, f2, f3] = &mut f;
-                        nudge_box(k, [&mut w0[..], &mut w1[..], &mut w2[..], &mut w3[..]], [&mut f0[..], &mut f1[..], &mut f2[..], &mut f3[..]], x, lr, start, stride, rows, len);
+                        let mut norms = vec![-1.0f32; n];
+                        nudge_box(k, [&mut w0[..], &mut w1[..], &mut w2[..], &mut w3[..]], [&mut f0[..], &mut f1[..], &mut f2[..], &mut f3[..]], &mut norms, x, lr, start, stride, rows, len);
                         for c in 0..4 {
                             let got: Vec<u64> = w[c].iter().map(|v| v.to_bits()).collect();
                             let exp: Vec<u64> = want[c].iter().map(|v| v.to_bits()).collect();
                             assert_eq!(got, exp, "kernel {} len {len} rows {rows} start {start}", k.name());
                             assert!(w[c].iter().zip(f[c].iter()).all(|(a, b)| (*a as f32).to_bits() == b.to_bits()));
+                        }
+                        // Norms: inside the box, within `Norms32`'s bound
+                        // of the f64 norm (M = 1 here); untouched outside.
+                        for (i, &v) in norms.iter().enumerate() {
+                            let inside = i >= start && (i - start) % stride < len && (i - start) / stride < rows;
+                            if inside {
+                                let exact: f64 = (0..4).map(|c| w[c][i] * w[c][i]).sum();
+                                assert!((v as f64 - exact).abs() <= 24.0 * 2f64.powi(-24), "kernel {} node {i}: {v} vs {exact}", k.name());
+                            } else {
+                                assert_eq!(v, -1.0, "kernel {} node {i} outside the box", k.name());
+                            }
                         }
                     }
                 }
@@ -1790,7 +2029,7 @@ mod tests {
         let mut f = [0, 1, 2, 3].map(|_| vec![0.0f32; 16]);
         let [w0, w1, w2, w3] = &mut w;
         let [f0, f1, f2, f3] = &mut f;
-        nudge_box(Kernel::Scalar, [w0, w1, w2, w3], [f0, f1, f2, f3], [0.0; 4], 0.5, 10, 4, 2, 3);
+        nudge_box(Kernel::Scalar, [w0, w1, w2, w3], [f0, f1, f2, f3], &mut [0.0; 16], [0.0; 4], 0.5, 10, 4, 2, 3);
     }
 
     #[test]

@@ -1248,7 +1248,7 @@ mod tests {
         // threshold by more than rounding; and the edge cases.
         let qs = random_quats(400, 31);
         let mut checked = 0;
-        for theta in [0.0, 1e-6, 0.01, 0.3, 1.0, 2.0, 3.0, 3.14] {
+        for theta in [0.0, 1e-6, 0.01, 0.3, 1.0, 2.0, 3.0, 3.1] {
             let t = Threshold::new(theta);
             for (a, b) in qs.iter().zip(qs.iter().rev()) {
                 // Pairs at every distance, including tiny ones.

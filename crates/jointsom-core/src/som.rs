@@ -19,7 +19,7 @@
 //! it. Queries choose with [`SignMode`] how to treat that.
 
 use crate::error::{invalid, Error, Result};
-use crate::kernels::{argmin_sq_dist_screened, argmin_sq_dist_screened_ties, nudge_box, Column, Kernel, Weights, Weights32};
+use crate::kernels::{argmin_sq_dist_screened, argmin_sq_dist_ties_dot, norm32, nudge_box, Column, Kernel, Norms32, Weights, Weights32};
 use crate::quat::{check_all, Quat};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -353,6 +353,9 @@ pub struct Som {
     fy: Column<f32>,
     fz: Column<f32>,
     fw: Column<f32>,
+    /// The f32 copies' squared norms ([`crate::kernels::Norms32`]; padding
+    /// +inf), kept with them for the training screen.
+    sq32: Column<f32>,
     /// An upper bound on `|component|` of every real node's weights: exact
     /// at construction, raised (never lowered) as nodes move.
     max_abs: f64,
@@ -404,6 +407,12 @@ impl Som {
         let column = |f: fn(&Quat) -> f64| Column::padded(prototypes.iter().map(f), padded, f64::INFINITY);
         let (wx, wy, wz, ww) = (column(|p| p.x), column(|p| p.y), column(|p| p.z), column(|p| p.w));
         let single = |v: &Column<f64>| Column::padded(v.iter().map(|&c| c as f32), padded, f32::INFINITY);
+        let (fx, fy, fz, fw) = (single(&wx), single(&wy), single(&wz), single(&ww));
+        let sq32 = Column::padded(
+            (0..prototypes.len()).map(|i| norm32([fx[i], fy[i], fz[i], fw[i]])),
+            padded,
+            f32::INFINITY,
+        );
         let max_abs = prototypes
             .iter()
             .fold(0.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()).max(p.z.abs()).max(p.w.abs()));
@@ -411,10 +420,11 @@ impl Som {
             lattice,
             kernel: Kernel::detect(),
             n: prototypes.len(),
-            fx: single(&wx),
-            fy: single(&wy),
-            fz: single(&wz),
-            fw: single(&ww),
+            fx,
+            fy,
+            fz,
+            fw,
+            sq32,
             wx,
             wy,
             wz,
@@ -655,7 +665,7 @@ impl Som {
             // Learning rate 1 copies x into whole neighbourhoods: ties.
             let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
             let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
-            argmin_sq_dist_screened_ties(self.kernel, w, Some(s), x.to_array())
+            argmin_sq_dist_ties_dot(self.kernel, w, s, Norms32(&self.sq32), x.to_array())
         } else {
             self.winner_strict(x)
         };
@@ -679,6 +689,7 @@ impl Som {
             self.ww[win] += lr * (x.w - self.ww[win]);
             (self.fx[win], self.fy[win]) = (self.wx[win] as f32, self.wy[win] as f32);
             (self.fz[win], self.fw[win]) = (self.wz[win] as f32, self.ww[win] as f32);
+            self.sq32[win] = norm32([self.fx[win], self.fy[win], self.fz[win], self.fw[win]]);
             return win;
         };
         let layer = self.lattice.rows * self.lattice.cols;
@@ -686,7 +697,7 @@ impl Som {
             let w = [&mut self.wx[..], &mut self.wy[..], &mut self.wz[..], &mut self.ww[..]];
             let f = [&mut self.fx[..], &mut self.fy[..], &mut self.fz[..], &mut self.fw[..]];
             let start = b.start as usize + li * layer;
-            nudge_box(self.kernel, w, f, x.to_array(), lr, start, self.lattice.cols, b.rows as usize, b.cols as usize);
+            nudge_box(self.kernel, w, f, &mut self.sq32, x.to_array(), lr, start, self.lattice.cols, b.rows as usize, b.cols as usize);
         }
         win
     }
@@ -982,6 +993,15 @@ mod tests {
                 assert!(w[..self.n].iter().all(|c| c.abs() <= self.max_abs));
                 assert!(w[self.n..].iter().all(|c| *c == f64::INFINITY));
             }
+            // The norms: within Norms32's bound of the f64 weights' squared
+            // norm (24 u M^2, M = max_abs), padding +inf.
+            assert_eq!(self.sq32.len(), self.wx.len());
+            let bound = 24.0 * 2f64.powi(-24) * self.max_abs * self.max_abs;
+            for i in 0..self.n {
+                let exact = self.wx[i] * self.wx[i] + self.wy[i] * self.wy[i] + self.wz[i] * self.wz[i] + self.ww[i] * self.ww[i];
+                assert!((self.sq32[i] as f64 - exact).abs() <= bound, "node {i}: {} vs {exact}", self.sq32[i]);
+            }
+            assert!(self.sq32[self.n..].iter().all(|c| *c == f32::INFINITY));
         }
     }
 

@@ -1,7 +1,11 @@
 //! Times training on the paper's data: `cargo run --release --example
 //! train_speed -- SIDE EPOCHS [REPEATS]` prints nanoseconds per pattern
 //! presentation (the median of REPEATS fits, default 1).
+//! `JOINTSOM_PROBE_DATA=train.bin` reads raw little-endian f64 `(x, y, z,
+//! w)` rows instead of the built-in spiral (for example the Python
+//! benchmark's `sample_cone(5000, 90, rng=0)`, written with `tofile`).
 
+use jointsom_core::quat::Quat;
 use jointsom_core::som::{train, Lattice, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use std::time::Instant;
@@ -9,8 +13,18 @@ use std::time::Instant;
 fn main() {
     let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("integer")).collect();
     let (side, epochs) = (args.first().copied().unwrap_or(10), args.get(1).copied().unwrap_or(1000));
-    let n = 5000;
-    let data = spiral_cap(n, std::f64::consts::FRAC_PI_2);
+    let data: Vec<Quat> = match std::env::var("JOINTSOM_PROBE_DATA") {
+        Ok(p) => std::fs::read(p)
+            .expect("readable file")
+            .chunks_exact(32)
+            .map(|c| {
+                let f = |i: usize| f64::from_le_bytes(c[8 * i..8 * i + 8].try_into().unwrap());
+                Quat::from_xyzw(f(0), f(1), f(2), f(3))
+            })
+            .collect(),
+        Err(_) => spiral_cap(5000, std::f64::consts::FRAC_PI_2),
+    };
+    let n = data.len();
     let params = SomParams { lattice: Lattice::grid(side, side), max_epochs: epochs, ..SomParams::default() };
     let repeats = args.get(2).copied().unwrap_or(1).max(1);
     let mut times = Vec::with_capacity(repeats);

@@ -37,7 +37,8 @@ use crate::quat::{Quat, Vec3};
 use crate::som::{SignMode, Som};
 
 /// Rotation vector (axis * angle, radians) of `p* x`, with `x`'s sign taken
-/// nearest `p`: the log map at `p`.
+/// nearest `p`: the log map at `p`. The half-angle is [`atan2_pos`]
+/// (within a few ulps of libm's `atan2`).
 #[inline]
 pub fn tangent(p: Quat, x: Quat) -> Vec3 {
     let mut r = p.conjugate() * x;
@@ -49,7 +50,54 @@ pub fn tangent(p: Quat, x: Quat) -> Vec3 {
     if s == 0.0 {
         return Vec3::default();
     }
-    v.scale(2.0 * s.atan2(r.w) / s)
+    v.scale(log_factor(s, r.w))
+}
+
+/// `2 atan2(s, w) / s`, the log map's scale of a vector part of norm `s`.
+#[inline(always)]
+fn log_factor(s: f64, w: f64) -> f64 {
+    2.0 * atan2_pos(s, w) / s
+}
+
+/// `atan2(y, x)` for `y, x >= 0`, not both 0: Cephes' `atan` (arguments
+/// reduced to `|t| <= 0.66` by `tan(pi/4)` and `tan(pi/2)` offsets, then
+/// `t + t z P(z) / Q(z)` with `z = t^2`; relative error about 2e-16),
+/// written with selects instead of branches so that loops of it vectorize.
+/// (libm's `atan2` was a fifth of a learned correction's time.)
+#[inline(always)]
+pub fn atan2_pos(y: f64, x: f64) -> f64 {
+    const T3P8: f64 = 2.414_213_562_373_095_048_80; // tan(3 pi / 8)
+    const MOREBITS: f64 = 6.123_233_995_736_766e-17; // pi/2 - fl(pi/2)
+    const P: [f64; 5] = [
+        -8.750_608_600_031_904_122_785e-1,
+        -1.615_753_718_733_365_076_637e1,
+        -7.500_855_792_314_704_667_340e1,
+        -1.228_866_684_490_136_173_410e2,
+        -6.485_021_904_942_025_371_773e1,
+    ];
+    const Q: [f64; 5] = [
+        2.485_846_490_142_306_297_962e1,
+        1.650_270_098_316_988_542_046e2,
+        4.328_810_604_912_902_668_951e2,
+        4.853_903_996_359_136_964_868e2,
+        1.945_506_571_482_613_964_425e2,
+    ];
+    let big = y > T3P8 * x;
+    let mid = y > 0.66 * x;
+    let (num, den) = if big { (-x, y) } else if mid { (y - x, y + x) } else { (y, x) };
+    let (base, more) = if big {
+        (std::f64::consts::FRAC_PI_2, MOREBITS)
+    } else if mid {
+        (std::f64::consts::FRAC_PI_4, 0.5 * MOREBITS)
+    } else {
+        (0.0, 0.0)
+    };
+    let t = num / den;
+    let z = t * t;
+    let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
+    let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+    let r = t * (z * p / q) + t;
+    base + (r + more)
 }
 
 /// The exp map at `p`: `p` turned by the rotation vector `t`.
@@ -60,6 +108,30 @@ pub fn exp_at(p: Quat, t: Vec3) -> Quat {
         return p;
     }
     (p * Quat::from_axis_angle(t.scale(1.0 / a), a)).try_normalize().unwrap_or(p)
+}
+
+/// `out[i] = log_factor(s[i], w[i])` (anything where `s[i] == 0`), vectorized
+/// where the CPU allows; the same bits either way (no fused operations).
+fn log_factors(s: &[f64], w: &[f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F was detected.
+        return unsafe { log_factors_avx512(s, w, out) };
+    }
+    log_factors_plain(s, w, out);
+}
+
+#[inline(always)]
+fn log_factors_plain(s: &[f64], w: &[f64], out: &mut [f64]) {
+    for ((o, &s), &w) in out.iter_mut().zip(s).zip(w) {
+        *o = log_factor(s, w);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn log_factors_avx512(s: &[f64], w: &[f64], out: &mut [f64]) {
+    log_factors_plain(s, w, out);
 }
 
 /// Hull distances below `INSIDE * h` count as inside (flat hulls of 2-D
@@ -540,14 +612,28 @@ impl LearnedConstraint {
     }
 
     /// [`Self::tangents_of`] into `buf`, returning how many.
+    /// Each is `tangent(q, sample)`, bit for bit: the vector parts first,
+    /// then their scales in one loop that vectorizes.
     fn tangents_into(&self, q: Quat, near: &Nearest, buf: &mut [Vec3; K_MAX]) -> usize {
         if near.len == 0 {
             return 0;
         }
+        let (mut s, mut w) = ([0.0f64; K_MAX], [0.0f64; K_MAX]);
         let mut n = 0;
+        let qc = q.conjugate();
         for j in self.local(near) {
-            buf[n] = tangent(q, self.samples[j as usize]);
+            let mut r = qc * self.samples[j as usize];
+            if r.w < 0.0 {
+                r = -r;
+            }
+            buf[n] = r.vector();
+            (s[n], w[n]) = (buf[n].norm(), r.w);
             n += 1;
+        }
+        let mut f = [0.0f64; K_MAX];
+        log_factors(&s[..n], &w[..n], &mut f[..n]);
+        for i in 0..n {
+            buf[i] = if s[i] == 0.0 { Vec3::default() } else { buf[i].scale(f[i]) };
         }
         n
     }
@@ -1035,6 +1121,63 @@ mod tests {
 
     fn cone_data(n: usize, max: f64) -> Vec<Quat> {
         crate::synthetic::spiral_cap(n, max)
+    }
+
+    #[test]
+    fn atan2_pos_matches_libm() {
+        // Every argument range (the three reductions and their borders),
+        // tiny and huge ratios, the axes; within 2 ulps of libm's atan2.
+        let mut worst = 0.0f64;
+        let mut seed = 5u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pairs: Vec<(f64, f64)> = (0..200_000)
+            .map(|i| {
+                let t = (next() * 4.0 - 2.0) * [1.0, 3.0, 8.0, 16.0][i % 4];
+                (10f64.powf(t), 1.0)
+            })
+            .collect();
+        for r in [0.66f64, 2.414_213_562_373_095, 1.0, 1e-300, 1e300] {
+            for d in -3i64..=3 {
+                pairs.push((f64::from_bits(r.to_bits().wrapping_add(d as u64)), 1.0));
+            }
+        }
+        pairs.extend([(0.0, 1.0), (1.0, 0.0), (3.0, 0.0), (0.0, 2.0), (1e-320, 1.0), (1.0, 1e-320)]);
+        for (y, x) in pairs {
+            let (got, want) = (atan2_pos(y, x), y.atan2(x));
+            let ulps = (got - want).abs() / (want.abs() * f64::EPSILON).max(f64::MIN_POSITIVE);
+            worst = worst.max(ulps);
+            assert!(ulps <= 2.0, "atan2_pos({y:e}, {x:e}) = {got:e}, libm {want:e}");
+        }
+        // (Measured: 1.0 ulp at worst.)
+        assert!(worst > 0.0);
+    }
+
+    #[test]
+    fn batched_tangents_are_the_tangent_bit_for_bit() {
+        let data = cone_data(1500, 1.0);
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(12, 12));
+        let mut seen = 0;
+        for q in random_quats(300, 17).into_iter().chain(data.iter().step_by(37).copied()) {
+            let near = c.nearest(q, None);
+            let mut buf = [Vec3::default(); K_MAX];
+            let n = c.tangents_into(q, &near, &mut buf);
+            let want: Vec<Vec3> = c.local(&near).map(|j| tangent(q, c.samples[j as usize])).collect();
+            assert_eq!(n, want.len());
+            for (a, b) in buf[..n].iter().zip(&want) {
+                assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits));
+            }
+            seen += n;
+        }
+        // A query on a sample: its own tangent is exactly zero.
+        let q = data[10];
+        let near = c.nearest(q, None);
+        let mut buf = [Vec3::default(); K_MAX];
+        let n = c.tangents_into(q, &near, &mut buf);
+        assert!(buf[..n].iter().any(|v| [v.x, v.y, v.z].map(f64::to_bits) == [0; 3]));
+        assert!(seen > 3000, "{seen}");
     }
 
     #[test]

@@ -194,6 +194,9 @@ pub struct LearnedConstraint {
     /// 95th percentile of each sample's angle to its `k`-th nearest
     /// neighbour: how far a hull's samples may lie beyond the nearest one.
     locality: f64,
+    /// `(cos, sin)` of `locality / 2`, or `None` when that is at least
+    /// `pi / 2` (or infinite): then every candidate is local.
+    half_locality: Option<(f64, f64)>,
     /// The samples again, grouped by node (node order, then sample index),
     /// as columns, so that a lattice row of nodes is one contiguous run.
     by_node: ByNode,
@@ -388,6 +391,7 @@ impl LearnedConstraint {
             h: 0.0,
             boundary: Vec::new(),
             locality: f64::INFINITY,
+            half_locality: None,
             by_node,
             reach_radius: Vec::new(),
             nodes: NodeBounds::default(),
@@ -422,6 +426,8 @@ impl LearnedConstraint {
         kth.sort_by(f64::total_cmp);
         c.h = if nn.is_empty() { 0.0 } else { nn[nn.len() / 2] };
         c.locality = if kth.is_empty() { f64::INFINITY } else { kth[(kth.len() * 95 / 100).min(kth.len() - 1)] };
+        let half = c.locality / 2.0;
+        c.half_locality = (half < std::f64::consts::FRAC_PI_2).then(|| (half.cos(), half.sin()));
         c.cuts = c.shortcuts();
         c.boundary = (0..c.samples.len())
             .filter(|&i| {
@@ -643,8 +649,16 @@ impl LearnedConstraint {
     /// cos(limit / 2)` (the keys are `-|q.s|`; angle = 2 acos |q.s|).
     fn local<'a>(&self, near: &'a Nearest) -> impl Iterator<Item = u32> + 'a {
         let (keys, index) = (&near.keys[..near.len], &near.index[..near.len]);
-        let limit = 2.0 * (-keys[0]).min(1.0).acos() + self.locality;
-        let min_dot = if limit >= std::f64::consts::PI { f64::NEG_INFINITY } else { (limit / 2.0).cos() };
+        // cos(a + L) with cos a = |q.s_1| (a: half the nearest angle) and
+        // L = locality / 2, without trigonometry per call; at or past pi / 2
+        // it is <= 0 and admits every candidate, as it should.
+        let min_dot = match self.half_locality {
+            Some((cl, sl)) => {
+                let c = (-keys[0]).min(1.0);
+                c * cl - (1.0 - c * c).max(0.0).sqrt() * sl
+            }
+            None => f64::NEG_INFINITY,
+        };
         keys.iter().zip(index).enumerate().filter(move |(i, (key, _))| *i == 0 || -**key >= min_dot).map(|(_, (_, &j))| j)
     }
 
@@ -1178,6 +1192,36 @@ mod tests {
         let n = c.tangents_into(q, &near, &mut buf);
         assert!(buf[..n].iter().any(|v| [v.x, v.y, v.z].map(f64::to_bits) == [0; 3]));
         assert!(seen > 3000, "{seen}");
+    }
+
+    #[test]
+    fn local_samples_are_those_within_locality_of_the_nearest() {
+        let data = cone_data(1500, 1.0);
+        let mut c = fitted(LearnedParams::default(), &data, Lattice::grid(12, 12));
+        assert!(c.half_locality.is_some() && c.locality > 0.0);
+        let (mut kept, mut dropped) = (0, 0);
+        // The fitted locality, and smaller ones that leave more out.
+        let fitted_locality = c.locality;
+        for (q, scale) in random_quats(400, 23)
+            .into_iter()
+            .chain(data.iter().step_by(29).copied())
+            .flat_map(|q| [(q, 1.0), (q, 0.25), (q, 0.05)])
+        {
+            c.locality = fitted_locality * scale;
+            let half = c.locality / 2.0;
+            c.half_locality = Some((half.cos(), half.sin()));
+            let near = c.nearest(q, None);
+            let local: Vec<u32> = c.local(&near).collect();
+            let first = q.angle_to(c.samples[near.index[0] as usize]);
+            for &j in &near.index[..near.len] {
+                let a = q.angle_to(c.samples[j as usize]);
+                if (a - (first + c.locality)).abs() > 1e-9 {
+                    assert_eq!(local.contains(&j), a <= first + c.locality, "angle {a} nearest {first}");
+                    if local.contains(&j) { kept += 1 } else { dropped += 1 }
+                }
+            }
+        }
+        assert!(kept > 1000 && dropped > 100, "{kept} {dropped}");
     }
 
     #[test]

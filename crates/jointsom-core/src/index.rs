@@ -118,7 +118,7 @@ impl TileIndex {
                 ix.mw.push(p[3]);
                 ix.mi.push(i as u32);
             }
-            while ix.mx.len() % LANES != 0 {
+            while !ix.mx.len().is_multiple_of(LANES) {
                 for v in [&mut ix.mx, &mut ix.my, &mut ix.mz, &mut ix.mw] {
                     v.push(f64::INFINITY);
                 }
@@ -441,12 +441,12 @@ impl TileIndex {
         while o < b {
             // One block of LANES members: distances, then the running best.
             let mut d = [0.0f64; LANES];
-            for k in 0..LANES {
+            for (k, dk) in d.iter_mut().enumerate() {
                 let dx = self.mx[o + k] - q[0];
                 let dy = self.my[o + k] - q[1];
                 let dz = self.mz[o + k] - q[2];
                 let dw = self.mw[o + k] - q[3];
-                d[k] = dx * dx + dy * dy + dz * dz + dw * dw;
+                *dk = dx * dx + dy * dy + dz * dz + dw * dw;
             }
             for (k, &dk) in d.iter().enumerate() {
                 let i = self.mi[o + k];

@@ -65,6 +65,7 @@ fn log_factor(s: f64, w: f64) -> f64 {
 /// written with selects instead of branches so that loops of it vectorize.
 /// (libm's `atan2` was a fifth of a learned correction's time.)
 #[inline(always)]
+#[allow(clippy::excessive_precision)] // Cephes' published digits
 pub fn atan2_pos(y: f64, x: f64) -> f64 {
     const T3P8: f64 = 2.414_213_562_373_095_048_80; // tan(3 pi / 8)
     const MOREBITS: f64 = 6.123_233_995_736_766e-17; // pi/2 - fl(pi/2)

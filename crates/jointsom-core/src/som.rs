@@ -881,11 +881,9 @@ mod tests {
         let mut p = SomParams::default();
         p.schedule.lr_factor = 1.5;
         assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "lr_factor", .. })));
-        let mut p = SomParams::default();
-        p.max_epochs = 0;
+        let p = SomParams { max_epochs: 0, ..SomParams::default() };
         assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "max_epochs", .. })));
-        let mut p = SomParams::default();
-        p.init_range = f64::NAN;
+        let p = SomParams { init_range: f64::NAN, ..SomParams::default() };
         assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "init_range", .. })));
     }
 

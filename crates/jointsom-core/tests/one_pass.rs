@@ -121,7 +121,7 @@ fn the_tile_index_answers_maps_with_padded_tiles() {
     let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
     let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
     let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
-    assert!(ix.tiles() % 8 != 0);
+    assert!(!ix.tiles().is_multiple_of(8));
     let answered = data.iter().filter(|q| ix.winner(q.to_array(), true).is_some()).count();
     assert!(answered * 10 > data.len() * 9, "{answered} of {}", data.len());
     for q in &data[..500] {

@@ -125,22 +125,43 @@ def bench_training(q, repeats):
     # interleaved pairs (so that a slow spell of the shared machine hits
     # both) and taken as the median difference.
     many = 5 * repeats
-    r4 = med(lambda: fit(0, max_epochs=10), many)
-    res["r4_us"] = r4 / (10 * N) * 1e6
     full_model = fit(0)
     epochs = full_model.n_epochs_
-    t_full = med(lambda: fit(0), many)
-    diffs = []
+    fit(0, max_epochs=10)  # warm-up
+    train_nb = numba_trainer()
+    init, orders = _core.training_plan(ROWS * COLS, 0.1, N, 10_000, 0)
+    init = np.ascontiguousarray(init)
+    train_nb(q, init, orders[:2], ROWS, COLS, 2)  # compile
+    # Rounds of every timed fit (ours radius-4, ours full, ours 30
+    # epochs, numba radius-4), so that a slow spell of the shared machine
+    # falls on all of them alike; medians over the rounds.
+    r4s, fulls, diffs, nb4s = [], [], [], []
     for _ in range(many):
+        t = time.perf_counter()
+        fit(0, max_epochs=10)
+        r4s.append(time.perf_counter() - t)
         t = time.perf_counter()
         fit(0)
         mid = time.perf_counter()
         fit(0, max_epochs=30)
+        fulls.append(mid - t)
         diffs.append((mid - t) - (time.perf_counter() - mid))
+        t = time.perf_counter()
+        train_nb(q, init, orders, ROWS, COLS, 10)
+        nb4s.append(time.perf_counter() - t)
+    per = lambda s: s / (10 * N) * 1e6  # noqa: E731
+    res["r4_us"] = per(statistics.median(r4s))
+    res["r4_quartiles"] = [per(v) for v in statistics.quantiles(r4s, n=4)]
+    res["numba_r4_us"] = per(statistics.median(nb4s))
+    res["r4_ratio"] = statistics.median([b / a for a, b in zip(r4s, nb4s)])
+    t_full = statistics.median(fulls)
     res["winner_only_us"] = statistics.median(diffs) / ((epochs - 30) * N) * 1e6
     res["full_s"], res["epochs"] = t_full, epochs
-    print(f"ours: radius-4 phase {res['r4_us']:.3f} us/presentation; winner-only phase "
+    print(f"ours: radius-4 phase {res['r4_us']:.3f} us/presentation (quartiles "
+          f"{', '.join(f'{v:.3f}' for v in res['r4_quartiles'])}; {many} rounds); winner-only phase "
           f"{res['winner_only_us']:.3f} us/presentation; full fit {t_full:.4f} s ({epochs} epochs)")
+    print(f"numba radius-4 phase in the same rounds: {res['numba_r4_us']:.3f} us/presentation; "
+          f"median ratio per round {res['r4_ratio']:.2f}x")
 
     from minisom import MiniSom
 
@@ -151,18 +172,12 @@ def bench_training(q, repeats):
     print(f"MiniSom: {t_mini:.4f} s/epoch ({t_mini / N * 1e6:.1f} us/presentation); the same {epochs} epochs: "
           f"{t_mini * epochs:.2f} s -> ours is {t_mini * epochs / t_full:.0f}x faster")
 
-    train_nb = numba_trainer()
-    init, orders = _core.training_plan(ROWS * COLS, 0.1, N, 10_000, 0)
-    init = np.ascontiguousarray(init)
-    train_nb(q, init, orders[:2], ROWS, COLS, 2)  # compile
     out = {}
     t_nb = med(lambda: out.__setitem__("r", train_nb(q, init, orders, ROWS, COLS, 10_000)), repeats)
     W, nb_epochs = out["r"]
     same = nb_epochs == epochs and np.array_equal(W, full_model.prototypes_)
     res["numba_s"], res["numba_same"] = t_nb, same
     res["numba_us"] = t_nb / (nb_epochs * N) * 1e6
-    t_nb4 = med(lambda: train_nb(q, init, orders, ROWS, COLS, 10), repeats)
-    res["numba_r4_us"] = t_nb4 / (10 * N) * 1e6
     print(f"numba (same algorithm, our random stream): full fit {t_nb:.4f} s ({nb_epochs} epochs; prototypes "
           f"bit-identical to ours: {same}); radius-4 phase {res['numba_r4_us']:.3f} us/presentation; "
           f"ours is {t_nb / t_full:.2f}x faster")
@@ -343,8 +358,9 @@ def machine_line():
 def table(tr, qr, lr, sr, g):
     rows = []
     add = lambda *r: rows.append(r)  # noqa: E731
-    add("training, radius-4 phase (us/presentation)", f"{tr['r4_us']:.3f}", f"numba {tr['numba_r4_us']:.3f}",
-        tr["numba_r4_us"] / tr["r4_us"], "<= 0.3")
+    lo, _, hi = tr["r4_quartiles"]
+    add(f"training, radius-4 phase (us/presentation; quartiles {lo:.3f}-{hi:.3f})", f"{tr['r4_us']:.3f}",
+        f"numba {tr['numba_r4_us']:.3f}", tr["r4_ratio"], "<= 0.3")
     add("training, winner-only phase (us/presentation)", f"{tr['winner_only_us']:.3f}", "", None, "<= 0.3")
     add(f"full headline fit ({tr['epochs']} epochs, s) vs MiniSom same epochs", f"{tr['full_s']:.4f}",
         f"{tr['minisom_same_epochs_s']:.2f}", tr["minisom_same_epochs_s"] / tr["full_s"], ">= 100x")

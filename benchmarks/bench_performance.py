@@ -286,19 +286,26 @@ def bench_growth(quick):
     sides = [10, 20, 30] if quick else [10, 20, 30, 50, 70, 100]
     epochs = 40  # radius 4, 2, 1 and winner-only epochs of the schedule
     out = {"patterns": [], "nodes": []}
+    # Fits of up to a few seconds are repeated (median of 3), so that one
+    # slow spell does not set a row; the two largest run once (15-20 s).
+    def fit_seconds(rows, cols, q):
+        reps = 3 if len(q) * rows * cols <= 50_000_000 else 1
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            m = js.QuaternionSOM(rows, cols, random_state=0, max_epochs=epochs).fit(q)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts), m
+
     for n in pats:
         q = js.sample_cone(n, 90, rng=0)
-        t0 = time.perf_counter()
-        js.QuaternionSOM(ROWS, COLS, random_state=0, max_epochs=epochs).fit(q)
-        dt = time.perf_counter() - t0
+        dt, _ = fit_seconds(ROWS, COLS, q)
         out["patterns"].append((n, dt / (epochs * n) * 1e6, dt))
         print(f"patterns {n:>9,}: {dt:7.2f} s for {epochs} epochs, {dt / (epochs * n) * 1e6:.3f} us/presentation")
     q = js.sample_cone(N, 90, rng=0)
     test = js.sample_sphere(200_000, rng=1)
     for s in sides:
-        t0 = time.perf_counter()
-        m = js.QuaternionSOM(s, s, random_state=0, max_epochs=epochs).fit(q)
-        dt = time.perf_counter() - t0
+        dt, m = fit_seconds(s, s, q)
         tq = med(lambda: m.winner(test), 3)
         som = m._som
         out["nodes"].append((s * s, dt / (epochs * N) * 1e6, len(test) / tq))

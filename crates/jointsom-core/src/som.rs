@@ -807,9 +807,15 @@ pub fn train_with_kernel(
         }
         rng.next_order(&mut order);
         let mut changed = 0usize;
-        for &p in &order {
+        // Each pattern is read one presentation ahead: the shuffled order
+        // reads the data at random (from L2 or memory), and a load issued
+        // at the start of a presentation is there when the next begins.
+        let mut next = data[order[0] as usize];
+        for (k, &p) in order.iter().enumerate() {
             let p = p as usize;
-            let win = som.present(data[p], lr, &boxes.1) as u32;
+            let x = next;
+            next = data[order[(k + 1).min(n - 1)] as usize];
+            let win = som.present(x, lr, &boxes.1) as u32;
             changed += usize::from(winners[p] != win);
             winners[p] = win;
         }

@@ -318,8 +318,9 @@ fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
 #[allow(clippy::large_enum_variant)]
 enum Test {
     Valid,
-    /// Invalid; the k nearest and the hull offset when they were computed.
-    Invalid { near: Option<Nearest>, offset: Option<Option<Vec3>> },
+    /// Invalid; the winner, and the k nearest and the hull offset when
+    /// they were computed.
+    Invalid { win: usize, near: Option<Nearest>, offset: Option<Option<Vec3>> },
 }
 
 /// Most samples a local hull may use (`k` is capped here).
@@ -1013,7 +1014,7 @@ impl LearnedConstraint {
         // candidates, and usually hold the nearest).
         let win = self.som.winner(q, SignMode::Nearest);
         if cuts.reject_chord.is_some_and(|c| self.chord_floor(q, &win) > c) {
-            return Test::Invalid { near: None, offset: None };
+            return Test::Invalid { win: win.index as usize, near: None, offset: None };
         }
         if let Some(j) = self.nearest_own(q, win.index as usize) {
             if cuts.accept.admits(q, self.samples[j as usize]) {
@@ -1022,14 +1023,14 @@ impl LearnedConstraint {
         }
         let near = self.nearest_from(q, win.index as usize, None);
         if near.len == 0 {
-            return Test::Invalid { near: Some(near), offset: None };
+            return Test::Invalid { win: win.index as usize, near: Some(near), offset: None };
         }
         let nearest = self.samples[near.index[0] as usize];
         if cuts.accept.admits(q, nearest) {
             return Test::Valid;
         }
         if !cuts.reject.admits(q, nearest) {
-            return Test::Invalid { near: Some(near), offset: None };
+            return Test::Invalid { win: win.index as usize, near: Some(near), offset: None };
         }
         // Inside the hull (distance 0) needs no log maps: whether the
         // origin lies in the convex hull does not change when each point
@@ -1051,7 +1052,7 @@ impl LearnedConstraint {
         if offset.map_or(f64::INFINITY, |x| x.norm()) <= lim {
             Test::Valid
         } else {
-            Test::Invalid { near: Some(near), offset: Some(offset) }
+            Test::Invalid { win: win.index as usize, near: Some(near), offset: Some(offset) }
         }
     }
 
@@ -1079,7 +1080,7 @@ impl LearnedConstraint {
     /// the hemisphere of `q`. If the steps do not reach the region, the
     /// nearest training sample is returned (always valid data).
     pub fn correct(&self, q: Quat) -> Quat {
-        let Test::Invalid { near, offset } = self.test(q) else {
+        let Test::Invalid { win, near, offset } = self.test(q) else {
             return q;
         };
         // The first step's offset as the test left it (the same values a
@@ -1087,7 +1088,7 @@ impl LearnedConstraint {
         let mut first = Some(match (offset, near) {
             (Some(o), _) => o,
             (None, Some(n)) => self.hull_offset_of(q, &n),
-            (None, None) => self.hull_offset(q),
+            (None, None) => self.hull_offset_of(q, &self.nearest_from(q, win, None)),
         });
         let m = self.margin_h();
         let mut y = q;

@@ -7,6 +7,12 @@ use rayon::prelude::*;
 
 const MIN_CHUNK: usize = 2048;
 
+/// Rows per task in [`scan`]: a row costs about a nanosecond, and waking
+/// a sleeping pool thread costs 50-200 us on a shared VM (measured here:
+/// a 5,000-row parallel scan took 24 us back to back but 216 us after
+/// 15 ms idle), so only big inputs are split.
+const SCAN_MIN_CHUNK: usize = 1 << 16;
+
 /// Applies `f` to every element of `a`, in parallel, keeping order.
 pub fn map<T: Sync, U: Send>(a: &[T], f: impl Fn(&T) -> U + Sync + Send) -> Vec<U> {
     a.par_iter().with_min_len(MIN_CHUNK).map(f).collect()
@@ -77,8 +83,9 @@ impl Scan {
     }
 }
 
-/// Checks every row in one parallel pass (the input validation of the
-/// Python layer, so that clean batches are not copied or re-read).
+/// Checks every row in one pass (the input validation of the Python
+/// layer, so that clean batches are not copied or re-read); parallel only
+/// above [`SCAN_MIN_CHUNK`] rows.
 pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
     let tol = unit_tol * (1.0 - 1e-9);
     let min_opt = |a: Option<usize>, b: Option<usize>| match (a, b) {
@@ -89,7 +96,7 @@ pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
     let (non_finite, zero, maybe_non_unit) = q
         .par_iter()
         .enumerate()
-        .with_min_len(MIN_CHUNK)
+        .with_min_len(SCAN_MIN_CHUNK)
         .fold(
             || (None, None, 0usize),
             |(nf, z, c), (i, r)| {

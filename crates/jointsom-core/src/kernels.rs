@@ -1376,21 +1376,101 @@ unsafe fn avx512_ties_dot(w: &Weights<'_>, s: &Weights32<'_>, norms: &[f32], q: 
         t32 = t32.next_up();
     }
     let tv = _mm512_set1_ps(t32);
-    // The candidate blocks, listed without a branch per block, then
-    // measured exactly, as in `avx512_f32`.
-    let mut list = MaybeUninit::<[(u16, u16); SCRATCH_KEYS / 16]>::uninit();
-    let lp = list.as_mut_ptr().cast::<(u16, u16)>();
-    let mut cnt = 0usize;
+    // Each block's candidate lanes, one mask store per block (no branch,
+    // no count), the last group of 16 masks zeroed first so that it can be
+    // read whole; then the exact distances of the candidate halves only.
+    let mut masks = MaybeUninit::<BlockMasks>::uninit();
+    let mp = masks.as_mut_ptr().cast::<u16>();
+    let blocks = body / 16;
+    // SAFETY: blocks <= SCRATCH_KEYS / 16, a multiple of 16, so the last
+    // group starts at or below SCRATCH_KEYS / 16 - 16.
+    _mm256_store_si256(mp.add((blocks - 1) / 16 * 16).cast(), _mm256_setzero_si256());
     let mut o = 0;
     while o < body {
         let c = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(_mm512_load_ps(sp.add(o)), tv);
-        // SAFETY: cnt <= o / 16 < SCRATCH_KEYS / 16.
-        lp.add(cnt).write(((o / 16) as u16, c));
-        cnt += usize::from(c != 0);
+        // SAFETY: o / 16 < blocks.
+        mp.add(o / 16).write(c);
         o += 16;
     }
-    // SAFETY: entries below cnt were written above, all below body.
-    Some(verify_listed(w, q, std::slice::from_raw_parts(lp, cnt), body))
+    // SAFETY: masks 0..blocks were written above, the rest of their group
+    // zeroed; body = 16 * blocks <= n.
+    Some(verify_masked(w, q, &*masks.as_ptr(), blocks))
+}
+
+/// Per block of 16 nodes, the lanes a screen kept as candidates.
+#[repr(C, align(64))]
+struct BlockMasks([u16; SCRATCH_KEYS / 16]);
+
+/// The exact winner among the candidate lanes of `masks` (blocks
+/// `0..blocks`; the rest of the last group of 16 masks zero), kept as
+/// [`verify_listed`] keeps them, but measuring only the halves of a block
+/// (8 nodes, one f64 vector) that hold a candidate: about 8 halves per
+/// presentation in training with learning rate 1, against 14 for whole
+/// blocks. The halves are found from bitmaps (one bit per block for its
+/// low and for its high half) built 16 blocks at a time, so there is no
+/// branch per block.
+///
+/// # Safety
+/// AVX-512F; `16 * blocks <= n`, `blocks <= SCRATCH_KEYS / 16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn verify_masked(w: &Weights<'_>, q: [f64; 4], masks: &BlockMasks, blocks: usize) -> (usize, f64) {
+    use std::arch::x86_64::*;
+    const WORDS: usize = SCRATCH_KEYS / 16 / 64;
+    let (mut lo, mut hi) = ([0u64; WORDS], [0u64; WORDS]);
+    let groups = blocks.div_ceil(16);
+    let (low8, high8) = (_mm512_set1_epi32(0x00FF), _mm512_set1_epi32(0xFF00));
+    for g in 0..groups {
+        // SAFETY: group g < groups lies inside the masks (written or
+        // zeroed by the caller); 32-byte aligned (64-byte struct, 32-byte
+        // groups).
+        let v = _mm512_cvtepu16_epi32(_mm256_load_si256(masks.0.as_ptr().add(16 * g).cast()));
+        lo[g / 4] |= u64::from(_mm512_test_epi32_mask(v, low8)) << (16 * (g % 4));
+        hi[g / 4] |= u64::from(_mm512_test_epi32_mask(v, high8)) << (16 * (g % 4));
+    }
+    let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
+    let dist = |o: usize| {
+        // SAFETY: o + 8 <= 16 * blocks <= n (the caller's promise).
+        let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
+        let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
+        let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
+        let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
+        _mm512_add_pd(
+            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
+            _mm512_mul_pd(dw, dw),
+        )
+    };
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let none = _mm512_set1_epi64(-1);
+    let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+    // Low halves into (b0, i0), high halves into (b1, i1), each in
+    // increasing node order: lane-wise the smallest distance, then the
+    // lowest index, as in `verify_listed`.
+    let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
+    for word in 0..groups.div_ceil(4) {
+        let mut bits = lo[word];
+        while bits != 0 {
+            let b = 64 * word + bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let o = 16 * b;
+            let d = dist(o);
+            let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(masks.0[b] as u8, d, b0);
+            b0 = _mm512_mask_blend_pd(lt, b0, d);
+            i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+        }
+        let mut bits = hi[word];
+        while bits != 0 {
+            let b = 64 * word + bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let o = 16 * b + 8;
+            let d = dist(o);
+            let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>((masks.0[b] >> 8) as u8, d, b1);
+            b1 = _mm512_mask_blend_pd(lt, b1, d);
+            i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+        }
+    }
+    scalar(*w, q, 16 * blocks, merge_two_avx512(b0, b1, i0, i1))
 }
 
 /// The exact winner among the listed candidates (`(block of 16, lane

@@ -113,3 +113,44 @@ pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
         .reduce(|| (None, None, 0), |a, b| (min_opt(a.0, b.0), min_opt(a.1, b.1), a.2 + b.2));
     Scan { first_non_finite: non_finite, first_zero: zero, maybe_non_unit }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plain definition, row by row.
+    fn scan_reference(q: &[Quat], unit_tol: f64) -> Scan {
+        let tol = unit_tol * (1.0 - 1e-9);
+        Scan {
+            first_non_finite: q.iter().position(|r| !r.is_finite()),
+            first_zero: q.iter().position(|r| r.x == 0.0 && r.y == 0.0 && r.z == 0.0 && r.w == 0.0),
+            maybe_non_unit: q.iter().filter(|r| !(r.dot(**r).sqrt() - 1.0).abs().le(&tol)).count(),
+        }
+    }
+
+    #[test]
+    fn scan_finds_the_first_bad_rows_serial_and_parallel() {
+        // Below, at and well above the serial limit, so that both paths and
+        // the merge of parallel chunks are checked; the bad rows sit late,
+        // past the first chunk, with a second one earlier in some cases.
+        for n in [10, SCAN_MIN_CHUNK, 3 * SCAN_MIN_CHUNK + 17] {
+            let mut q = vec![Quat::from_xyzw(0.0, 0.6, 0.0, 0.8); n];
+            assert!(scan(&q, 1e-9).clean());
+            let (a, b) = (n - 3, n / 2 + 1);
+            q[a] = Quat::from_xyzw(f64::NAN, 0.0, 0.0, 1.0);
+            q[n - 1] = Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
+            q[b] = Quat::from_xyzw(0.0, 0.0, 0.0, 1.5);
+            q[1] = Quat::from_xyzw(0.0, 0.0, 0.0, 1.0 + 1e-6);
+            let want = scan_reference(&q, 1e-9);
+            assert_eq!(want.first_non_finite, Some(a));
+            assert_eq!(want.first_zero, Some(n - 1));
+            assert_eq!(scan(&q, 1e-9), want, "n = {n}");
+            q[b] = Quat::from_xyzw(f64::INFINITY, 0.0, 0.0, 1.0);
+            assert_eq!(scan(&q, 1e-9).first_non_finite, Some(b), "n = {n}");
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                assert_eq!(pool.install(|| scan(&q, 1e-9)), scan_reference(&q, 1e-9), "n = {n}, {threads} threads");
+            }
+        }
+    }
+}

@@ -403,18 +403,23 @@ unsafe fn nudge_rows_avx512<const UNIT: bool>(
     let np = norms.as_mut_ptr();
     // Row by row, the four columns together (their loads and stores
     // overlap; one mask per block).
+    // Blocks of 16 start at multiples of 8 nodes: the columns are 64-byte
+    // aligned, so an f64 vector (8 lanes) never straddles a cache line
+    // (a straddling masked store is split in two).
     for r in 0..rows {
-        let row = start + r * stride;
-        let mut o = 0;
-        while o < len {
-            let m = len - o;
-            let k: u16 = if m >= 16 { 0xFFFF } else { (1u16 << m) - 1 };
+        let (first, end) = (start + r * stride, start + r * stride + len);
+        let mut o = first & !7;
+        while o < end {
+            let m = (end - o).min(16);
+            let k = (((1u32 << m) - 1) & !((1u32 << first.saturating_sub(o)) - 1)) as u16;
             let (klo, khi) = (k as u8, (k >> 8) as u8);
             let mut copies = [_mm512_setzero_ps(); 4];
             for c in 0..4 {
-                // SAFETY: lanes at or past `len` are masked off; the box
-                // lies inside the columns (checked by the caller).
-                let p = wp[c].add(row + o);
+                // SAFETY: lanes outside `first..end` are masked off (the
+                // block starts at most 7 nodes before `first`, at index 0
+                // or later); the box lies inside the columns (checked by
+                // the caller).
+                let p = wp[c].add(o);
                 let a = _mm512_maskz_loadu_pd(klo, p);
                 let b = _mm512_maskz_loadu_pd(khi, p.add(8));
                 let (da, db) = (_mm512_sub_pd(xv[c], a), _mm512_sub_pd(xv[c], b));
@@ -428,11 +433,11 @@ unsafe fn nudge_rows_avx512<const UNIT: bool>(
                     _mm256_castps_pd(_mm512_cvtpd_ps(b)),
                 );
                 copies[c] = _mm512_castpd_ps(ab);
-                _mm512_mask_storeu_ps(fp[c].add(row + o), k, copies[c]);
+                _mm512_mask_storeu_ps(fp[c].add(o), k, copies[c]);
             }
             let [cx, cy, cz, cw] = copies;
             let sq = _mm512_fmadd_ps(cw, cw, _mm512_fmadd_ps(cz, cz, _mm512_fmadd_ps(cy, cy, _mm512_mul_ps(cx, cx))));
-            _mm512_mask_storeu_ps(np.add(row + o), k, sq);
+            _mm512_mask_storeu_ps(np.add(o), k, sq);
             o += 16;
         }
     }

@@ -20,9 +20,10 @@ def test_valid_inputs_unchanged_invalid_ones_onto_the_learned_boundary(cone_case
     mine = lc.is_valid(test)
     np.testing.assert_array_equal(out[mine], test[mine])
     assert lc.is_valid(out).all()
-    # Corrected rows sit on the learned boundary: just inside it.
+    # Corrected rows sit on the learned boundary: just inside it (steps go
+    # up to 1e-3 h past it).
     sd = lc.signed_distance(out[~mine])
-    assert np.all(sd <= 1e-9) and np.all(sd > -0.05 * lc.h_)
+    assert np.all(sd <= 1e-9) and np.all(sd > -1.5e-3 * lc.h_)
     # Every training sample is valid.
     assert lc.is_valid(train).mean() > 0.999
 

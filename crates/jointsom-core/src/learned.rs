@@ -139,6 +139,21 @@ unsafe fn log_factors_avx512(s: &[f64], w: &[f64], out: &mut [f64]) {
 /// data leave rounding-level residues).
 const INSIDE: f64 = 1e-3;
 
+/// How far past the inflated hull a correction step goes, at most, in
+/// units of `h`: `min(d - m, OVERSHOOT * h)` for a query `d - m` outside.
+/// A step that stops exactly on the hull leaves a residue of about 1e-3
+/// of its length (the hull of the new point's neighbours is not the old
+/// one), so exact landings converged only linearly: five hull evaluations
+/// for most invalid queries, the last ones chasing residues of 1e-6 to
+/// 1e-12 rad. Going this little further ends most corrections one or two
+/// evaluations earlier; corrected rows then lie up to `OVERSHOOT * h`
+/// (about 1.6e-5 rad on the benchmark's cone) inside the boundary instead
+/// of on it. Measured with `jointsom compare --reps 5`: 3D error mean
+/// 0.008470 -> 0.008471 (cone), 0.017475 -> 0.017476 (kidney), 0.065137 ->
+/// 0.065140 (swing + twist); time per query 2.02 -> 1.49 us, 2.10 -> 1.55
+/// us, 13.4 -> 6.5 us. (`1e-2` was no faster and cost 0.1% in error.)
+const OVERSHOOT: f64 = 1e-3;
+
 /// Settings of a [`LearnedConstraint`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LearnedParams {
@@ -1076,8 +1091,9 @@ impl LearnedConstraint {
     }
 
     /// The nearest point of the learned region: valid `q` unchanged (bit for
-    /// bit); otherwise moved onto the inflated local hull, repeatedly, in
-    /// the hemisphere of `q`. If the steps do not reach the region, the
+    /// bit); otherwise moved onto the inflated local hull (to within
+    /// `OVERSHOOT * h = 1e-3 h` inside it), repeatedly, in the hemisphere of
+    /// `q`. If the steps do not reach the region, the
     /// nearest training sample is returned (always valid data).
     pub fn correct(&self, q: Quat) -> Quat {
         let Test::Invalid { win, near, offset } = self.test(q) else {
@@ -1091,6 +1107,7 @@ impl LearnedConstraint {
             (None, None) => self.hull_offset_of(q, &self.nearest_from(q, win, None)),
         });
         let m = self.margin_h();
+        let over_max = OVERSHOOT * self.h;
         let mut y = q;
         let mut reached = false;
         for _ in 0..self.params.max_iter {
@@ -1103,9 +1120,10 @@ impl LearnedConstraint {
                 reached = true;
                 break;
             }
-            // Stop just inside the inflated hull so that rounding keeps the
+            // Past the inflated hull by `min(d - m, OVERSHOOT * h)` (see
+            // OVERSHOOT), and a little more so that rounding keeps the
             // result valid.
-            let step = x.scale((d - m) / d * (1.0 + 1e-9));
+            let step = x.scale((d - m + (d - m).min(over_max)) / d * (1.0 + 1e-9));
             y = exp_at(y, step);
         }
         let out = if reached || self.is_valid(y) {
@@ -1398,7 +1416,8 @@ mod tests {
             if d <= m + crate::constraint::BOUNDARY_TOL {
                 break;
             }
-            y = exp_at(y, x.scale((d - m) / d * (1.0 + 1e-9)));
+            let over = (d - m).min(OVERSHOOT * c.h);
+            y = exp_at(y, x.scale((d - m + over) / d * (1.0 + 1e-9)));
         }
         let out = if c.hull_distance(y) <= m + crate::constraint::BOUNDARY_TOL {
             y

@@ -398,7 +398,8 @@ def _learned_from_doc(doc, path):
     samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
     if len(samples) == 0:
         raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
-    norms = np.linalg.norm(samples, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge rows: norm inf, reported below
+        norms = np.linalg.norm(samples, axis=1)
     if not (np.abs(norms - 1) <= UNIT_TOL).all():
         i = int(np.argmax(np.abs(norms - 1)))
         raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "

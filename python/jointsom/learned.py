@@ -235,8 +235,10 @@ class LearnedConstraint:
 
     def correct(self, q, *, scalar_first: bool = False):
         """Valid orientations unchanged (bit for bit); invalid ones moved to
-        the nearest point of the learned region, on its boundary (``mode=
-        "paper"``: the winning prototype instead)."""
+        the nearest point of the learned region, on its boundary (to within
+        ``1e-3 * h_`` inside it; ``mode="paper"``: the winning prototype
+        instead). Scalar-last ``(x, y, z, w)`` in and out unless
+        ``scalar_first``."""
         inner = self._fitted()
         if self.mode == "paper":
             return self.som_.correct(q, scalar_first=scalar_first)

@@ -12,6 +12,9 @@ from tests.fuzz.run import fuzz
 SECONDS = float(os.environ.get("JOINTSOM_FUZZ_SECONDS", "3"))
 
 
+# NumPy's own notice for .npy headers in the Python 2 style, which random
+# headers sometimes are: the file still loads (or fails with our error).
+@pytest.mark.filterwarnings("ignore:Reading `.npy` or `.npz` file required additional header parsing:UserWarning")
 @pytest.mark.parametrize("name", list(TARGETS))
 def test_fuzz_smoke(name):
     stats = fuzz(name, SECONDS, base_seed=int(os.environ.get("JOINTSOM_FUZZ_SEED", "0")))

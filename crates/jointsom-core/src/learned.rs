@@ -1111,7 +1111,23 @@ impl LearnedConstraint {
         let mut y = q;
         let mut reached = false;
         for _ in 0..self.params.max_iter {
-            let Some(x) = first.take().unwrap_or_else(|| self.hull_offset(y)) else { break };
+            let x = match first.take() {
+                Some(x) => x,
+                None => {
+                    // The test's accept shortcut first: one of the winner's
+                    // own samples within `lim - SAFE` bounds the hull
+                    // distance below `m + BOUNDARY_TOL` (see `test`), the
+                    // condition that ends the loop below, so the loop ends
+                    // here with the same `y` (wide margins: nearly always).
+                    let win = self.som.winner(y, SignMode::Nearest).index as usize;
+                    if self.nearest_own(y, win).is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
+                        reached = true;
+                        break;
+                    }
+                    self.hull_offset_of(y, &self.nearest_from(y, win, None))
+                }
+            };
+            let Some(x) = x else { break };
             let d = x.norm();
             if d <= m + crate::constraint::BOUNDARY_TOL {
                 // Within `margin_h + BOUNDARY_TOL` of the hull: exactly the
@@ -1437,7 +1453,8 @@ mod tests {
     #[test]
     fn correct_reuses_the_test_without_changing_answers() {
         let data = cone_data(1500, 1.0);
-        for (margin, max_iter) in [(0.5, 16), (2.0, 16), (0.5, 1)] {
+        // Margin 30: the later points are accepted by the shortcut.
+        for (margin, max_iter) in [(0.5, 16), (2.0, 16), (0.5, 1), (30.0, 16)] {
             let p = LearnedParams { margin, max_iter, ..LearnedParams::default() };
             let c = fitted(p, &data, Lattice::grid(12, 12));
             let mut moved = 0;

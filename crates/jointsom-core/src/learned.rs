@@ -200,6 +200,13 @@ pub struct LearnedConstraint {
     samples: Vec<Quat>,
     /// Sample indices owned by each node.
     owned: Vec<Vec<u32>>,
+    /// Each sample's node.
+    owner: Vec<u32>,
+    /// Per node `o`, a distance below which `o`'s weight proves the winner
+    /// within `reach` of `o` (see [`Self::winner_near`]): half the
+    /// smallest sign-free distance from `o`'s weight to a node beyond
+    /// `reach` on the lattice, rounded down (`+inf` when there is none).
+    winner_ball: Vec<f64>,
     params: LearnedParams,
     /// Median nearest-neighbour angle of the samples (radians).
     h: f64,
@@ -310,6 +317,17 @@ struct ByNode {
     start: Vec<usize>,
 }
 
+/// `min(|a - b|^2, |a + b|^2)`, componentwise (no cancellation).
+fn sign_free_dist2(a: Quat, b: Quat) -> f64 {
+    let (a, b) = (a.to_array(), b.to_array());
+    let (mut d, mut e) = (0.0, 0.0);
+    for i in 0..4 {
+        d += (a[i] - b[i]) * (a[i] - b[i]);
+        e += (a[i] + b[i]) * (a[i] + b[i]);
+    }
+    d.min(e)
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -404,6 +422,8 @@ impl LearnedConstraint {
             som,
             samples,
             owned,
+            owner: owners.to_vec(),
+            winner_ball: Vec::new(),
             params,
             h: 0.0,
             boundary: Vec::new(),
@@ -415,6 +435,7 @@ impl LearnedConstraint {
             cuts: Shortcuts::default(),
         };
         c.reach_radius = c.reach_radii();
+        c.winner_ball = c.winner_balls();
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
         let k = c.params.k;
@@ -506,6 +527,40 @@ impl LearnedConstraint {
 
     /// [`Self::reach_radius`]: each node's own radius, then the largest
     /// over its lattice box of `reach`.
+    /// [`LearnedConstraint::winner_ball`] for every node: O(nodes^2), in
+    /// parallel (0.1 s for 10,000 nodes on 2 cores).
+    fn winner_balls(&self) -> Vec<f64> {
+        use rayon::prelude::*;
+        let l = self.som.lattice();
+        let w = self.som.prototypes();
+        let reach = self.params.reach;
+        crate::parallel::install(|| {
+            (0..w.len())
+                .into_par_iter()
+                .map(|o| {
+                    let mut m2 = f64::INFINITY;
+                    for (u, wu) in w.iter().enumerate() {
+                        if l.chebyshev(o, u) > reach {
+                            m2 = m2.min(sign_free_dist2(*wu, w[o]));
+                        }
+                    }
+                    // Half the distance, less room for the rounding of the
+                    // query-side distances (about 1e-16 at unit scale).
+                    (0.5 * m2.sqrt() * (1.0 - 1e-9) - 1e-12).max(0.0)
+                })
+                .collect()
+        })
+    }
+
+    /// Whether the winner of `y` is certainly within `reach` of node `o`
+    /// (so that `o`'s samples are candidates of `y`), without searching:
+    /// when `y` is within `winner_ball[o]` of `o`'s weight (either sign),
+    /// every node `u` beyond reach has `|y -+ w_u| >= |w_u -+ w_o| - |y -+
+    /// w_o| > |y -+ w_o|` (triangle inequality), so it cannot win, nor tie.
+    fn winner_near(&self, y: Quat, o: usize) -> bool {
+        sign_free_dist2(y, self.som.prototype(o)).sqrt() < self.winner_ball[o]
+    }
+
     fn reach_radii(&mut self) -> Vec<f64> {
         let own: Vec<f64> = (0..self.som.len())
             .map(|i| {
@@ -1099,13 +1154,21 @@ impl LearnedConstraint {
         let Test::Invalid { win, near, offset } = self.test(q) else {
             return q;
         };
-        // The first step's offset as the test left it (the same values a
-        // fresh `hull_offset(q)` would give).
-        let mut first = Some(match (offset, near) {
-            (Some(o), _) => o,
-            (None, Some(n)) => self.hull_offset_of(q, &n),
-            (None, None) => self.hull_offset_of(q, &self.nearest_from(q, win, None)),
-        });
+        // The first step's neighbours and offset as the test left them (the
+        // same values a fresh `hull_offset(q)` would give).
+        let (mut prev, first) = match (offset, near) {
+            (Some(o), Some(n)) => (n, o),
+            (_, Some(n)) => {
+                let o = self.hull_offset_of(q, &n);
+                (n, o)
+            }
+            (_, None) => {
+                let n = self.nearest_from(q, win, None);
+                let o = self.hull_offset_of(q, &n);
+                (n, o)
+            }
+        };
+        let mut first = Some(first);
         let m = self.margin_h();
         let over_max = OVERSHOOT * self.h;
         let mut y = q;
@@ -1114,17 +1177,27 @@ impl LearnedConstraint {
             let x = match first.take() {
                 Some(x) => x,
                 None => {
-                    // The test's accept shortcut first: one of the winner's
-                    // own samples within `lim - SAFE` bounds the hull
-                    // distance below `m + BOUNDARY_TOL` (see `test`), the
-                    // condition that ends the loop below, so the loop ends
-                    // here with the same `y` (wide margins: nearly always).
+                    // The test's accept shortcut first: a candidate sample
+                    // within `lim - SAFE` bounds the hull distance below
+                    // `m + BOUNDARY_TOL` (see `test`), the condition that
+                    // ends the loop below, so the loop ends here with the
+                    // same `y` (wide margins: nearly always). Without a
+                    // winner search when one of the previous point's
+                    // neighbours is close enough and provably a candidate
+                    // (`winner_near`); else one of the winner's own samples.
+                    if prev.index[..prev.len].iter().any(|&j| {
+                        self.cuts.accept.admits(y, self.samples[j as usize]) && self.winner_near(y, self.owner[j as usize] as usize)
+                    }) {
+                        reached = true;
+                        break;
+                    }
                     let win = self.som.winner(y, SignMode::Nearest).index as usize;
                     if self.nearest_own(y, win).is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
                         reached = true;
                         break;
                     }
-                    self.hull_offset_of(y, &self.nearest_from(y, win, None))
+                    prev = self.nearest_from(y, win, None);
+                    self.hull_offset_of(y, &prev)
                 }
             };
             let Some(x) = x else { break };

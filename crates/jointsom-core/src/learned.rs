@@ -317,6 +317,11 @@ struct ByNode {
     start: Vec<usize>,
 }
 
+/// Largest map for which [`LearnedConstraint::winner_ball`] is computed:
+/// the O(nodes^2) pass takes about 0.03 s on 2 cores at 4096 nodes (0.17 s
+/// at 10,000); larger maps find every winner by search.
+const WINNER_BALL_NODES: usize = 4096;
+
 /// `min(|a - b|^2, |a + b|^2)`, componentwise (no cancellation).
 fn sign_free_dist2(a: Quat, b: Quat) -> f64 {
     let (a, b) = (a.to_array(), b.to_array());
@@ -528,22 +533,29 @@ impl LearnedConstraint {
     /// [`Self::reach_radius`]: each node's own radius, then the largest
     /// over its lattice box of `reach`.
     /// [`LearnedConstraint::winner_ball`] for every node: O(nodes^2), in
-    /// parallel (0.1 s for 10,000 nodes on 2 cores).
+    /// parallel; 0 (the certificate off) above [`WINNER_BALL_NODES`].
     fn winner_balls(&self) -> Vec<f64> {
         use rayon::prelude::*;
         let l = self.som.lattice();
         let w = self.som.prototypes();
+        if w.len() > WINNER_BALL_NODES {
+            return vec![0.0; w.len()];
+        }
+        let at: Vec<(usize, usize, usize)> = (0..w.len()).map(|i| l.coords(i)).collect();
         let reach = self.params.reach;
         crate::parallel::install(|| {
             (0..w.len())
                 .into_par_iter()
                 .map(|o| {
-                    let mut m2 = f64::INFINITY;
-                    for (u, wu) in w.iter().enumerate() {
-                        if l.chebyshev(o, u) > reach {
-                            m2 = m2.min(sign_free_dist2(*wu, w[o]));
-                        }
-                    }
+                    let (r, c, y) = at[o];
+                    let wo = w[o];
+                    // Branch-free (it vectorizes): nodes within reach count
+                    // as infinitely far.
+                    let m2 = w.iter().zip(&at).fold(f64::INFINITY, |m2, (wu, &(ru, cu, yu))| {
+                        let near = r.abs_diff(ru).max(c.abs_diff(cu)).max(y.abs_diff(yu)) <= reach;
+                        let d = sign_free_dist2(*wu, wo);
+                        m2.min(if near { f64::INFINITY } else { d })
+                    });
                     // Half the distance, less room for the rounding of the
                     // query-side distances (about 1e-16 at unit scale).
                     (0.5 * m2.sqrt() * (1.0 - 1e-9) - 1e-12).max(0.0)
@@ -1489,6 +1501,37 @@ mod tests {
         }
         // It is a useful bound, not just 0.
         assert!(tight > 500, "{tight}");
+    }
+
+    #[test]
+    fn winner_near_proves_the_winner_within_reach() {
+        // On 2-D and 3-D lattices and reaches 1 and 4: whenever it holds,
+        // the true winner is within reach of the node; and it holds often
+        // near the nodes (it is a usable certificate).
+        let data = cone_data(1500, 1.2);
+        for (lattice, reach) in [(Lattice::grid(12, 12), 4), (Lattice::grid(12, 12), 1), (Lattice::cube(6, 6, 5), 2)] {
+            let c = fitted(LearnedParams { reach, ..LearnedParams::default() }, &data, lattice);
+            let (mut held, mut tried) = (0, 0);
+            for (i, q) in random_quats(3000, 9).into_iter().enumerate() {
+                // Points near a node (either sign), and anywhere.
+                let o = i % c.som.len();
+                let w = c.som.prototype(o).try_normalize().unwrap();
+                let t = 0.02 * (i % 5) as f64;
+                let mut near = Quat::from_xyzw(w.x + t * q.x, w.y + t * q.y, w.z + t * q.z, w.w + t * q.w).try_normalize().unwrap();
+                if i % 2 == 1 {
+                    near = -near;
+                }
+                for y in [near, q] {
+                    tried += 1;
+                    if c.winner_near(y, o) {
+                        held += 1;
+                        let win = c.som.winner(y, SignMode::Nearest).index as usize;
+                        assert!(lattice.chebyshev(win, o) <= reach, "{lattice:?} reach {reach}: winner {win}, node {o}");
+                    }
+                }
+            }
+            assert!(held > tried / 5, "{lattice:?} reach {reach}: held {held} of {tried}");
+        }
     }
 
     /// `correct` as first written: test, then step to the hull from

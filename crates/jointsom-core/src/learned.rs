@@ -333,6 +333,58 @@ fn sign_free_dist2(a: Quat, b: Quat) -> f64 {
     d.min(e)
 }
 
+/// Lanes where `(ka, ia)` comes before `(kb, ib)`: smaller key, or equal
+/// key and smaller index.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn lex_lt(
+    ka: std::arch::x86_64::__m512d,
+    ia: std::arch::x86_64::__m512i,
+    kb: std::arch::x86_64::__m512d,
+    ib: std::arch::x86_64::__m512i,
+) -> u8 {
+    use std::arch::x86_64::*;
+    _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ka, kb) | (_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ka, kb) & _mm512_cmplt_epu64_mask(ia, ib))
+}
+
+/// One compare-exchange stage of a sorting network within a vector of 8
+/// `(key, index)` pairs: each lane meets the lane `perm` names and keeps
+/// the earlier pair of the two, or the later where `wmax` has its bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn exchange(
+    k: std::arch::x86_64::__m512d,
+    i: std::arch::x86_64::__m512i,
+    perm: std::arch::x86_64::__m512i,
+    wmax: u8,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    let (pk, pi) = (_mm512_permutexvar_pd(perm, k), _mm512_permutexvar_epi64(perm, i));
+    // Own pair first: keep it in a min lane, give it up in a max lane
+    // (for distinct pairs; equal pairs are interchangeable).
+    let own = lex_lt(k, i, pk, pi) ^ wmax;
+    (_mm512_mask_blend_pd(own, pk, k), _mm512_mask_blend_epi64(own, pi, i))
+}
+
+/// The lanes that keep the later pair at stage `(k, j)` of an ascending
+/// bitonic sort of 8: lane `l` meets `l ^ j`, blocks of `k` alternate
+/// direction.
+const fn wants_max(k: usize, j: usize) -> u8 {
+    let mut m = 0u8;
+    let mut l = 0;
+    while l < 8 {
+        let ascending = l & k == 0;
+        let low = l & j == 0;
+        if low != ascending {
+            m |= 1 << l;
+        }
+        l += 1;
+    }
+    m
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -867,15 +919,18 @@ impl LearnedConstraint {
         }
     }
 
-    /// [`Self::scan_run_avx512`] for `k <= 16`, with the running `k`
+    /// [`Self::scan_run_avx512`] for `k <= 16`, with the running 16
     /// nearest held in registers for the whole run (two vectors of keys,
-    /// one of indices) and inserted into without branches: the slot is
-    /// the first entry that does not stay ahead of the new one (smaller
-    /// key, or equal key and smaller index), and the entries from there on
-    /// move one lane up. Unused slots hold `(+inf, u32::MAX)`, behind any
-    /// finite key; slots from `k` on are kept so. The same set and order
-    /// as [`offer`] one at a time (whose insertion loop mispredicted
-    /// often enough to dominate the scan).
+    /// two of indices, ascending by `(key, index)`). Each block of 8
+    /// samples with a lane at or below the current `k`-th key is sorted by
+    /// a bitonic network and merged into them (the smallest 16 of the 24),
+    /// without branches per sample: the same set and order as [`offer`]
+    /// one at a time, since both keep the exact smallest `(key, index)`
+    /// pairs (tested against the plain definition). Lanes not offered
+    /// enter as `(+inf, u32::MAX)`, behind any real entry; entries past
+    /// the `k`-th can never return to the first `k`, and are cleared at the
+    /// end. (A per-sample insertion, which this replaces, formed a
+    /// dependency chain of about 30 cycles per sample.)
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn scan_run16_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
@@ -888,17 +943,17 @@ impl LearnedConstraint {
         let ip = out.index.as_mut_ptr();
         let mut lo = _mm512_loadu_pd(kp);
         let mut hi = _mm512_loadu_pd(kp.add(8));
-        let mut idx = _mm512_loadu_si512(ip.cast());
-        let mut len = out.len;
-        let live: u16 = ((1u32 << k) - 1) as u16;
+        let mut ilo = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.cast()));
+        let mut ihi = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8).cast()));
         let inf = _mm512_set1_pd(f64::INFINITY);
-        let none = _mm512_set1_epi32(-1);
-        // Lane i takes lane i - 1: within the low keys, across into the
-        // high ones, and over all 16 indices.
-        let up8 = _mm512_set_epi64(6, 5, 4, 3, 2, 1, 0, 0);
-        let carry = _mm512_set_epi64(14, 13, 12, 11, 10, 9, 8, 7);
-        let up16 = _mm512_set_epi32(14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0);
+        let none = _mm512_set1_epi64(i64::from(u32::MAX));
         let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let skipv = skip.map(|j| _mm512_set1_epi64(i64::from(j)));
+        // Partners at lane distance 1, 2 and 4, and the reversal.
+        let p1 = _mm512_set_epi64(6, 7, 4, 5, 2, 3, 0, 1);
+        let p2 = _mm512_set_epi64(5, 4, 7, 6, 1, 0, 3, 2);
+        let p4 = _mm512_set_epi64(3, 2, 1, 0, 7, 6, 5, 4);
+        let rev = _mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7);
         let mut t = o;
         while t < end {
             let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
@@ -914,49 +969,58 @@ impl LearnedConstraint {
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
             // The k-th key (+inf until k are held), broadcast.
             let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
-            let mut m = u32::from(_mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst));
+            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
             if m != 0 {
-                let mut ks = [0.0f64; 8];
-                _mm512_storeu_pd(ks.as_mut_ptr(), key);
-                while m != 0 {
-                    let lane = m.trailing_zeros() as usize;
-                    m &= m - 1;
-                    let j = *b.index.get_unchecked(t + lane);
-                    if Some(j) == skip {
-                        continue;
-                    }
-                    let (x, jv) = (_mm512_set1_pd(ks[lane]), _mm512_set1_epi32(j as i32));
-                    // Entries that do not stay ahead: key > x, or equal
-                    // with an index above j (lanes past len: +inf, behind).
-                    let idx_gt = _mm512_cmpgt_epu32_mask(idx, jv);
-                    let behind = |v: __m512d, half: u32| -> u16 {
-                        let gt = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(v, x);
-                        let eq = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(v, x);
-                        u16::from(gt | (eq & (idx_gt >> (8 * half)) as u8)) << (8 * half)
-                    };
-                    let after = (behind(lo, 0) | behind(hi, 1)) & live;
-                    if after == 0 {
-                        continue; // no slot below k
-                    }
-                    let at = after & after.wrapping_neg();
-                    let shift = after & !at;
-                    let s_lo = _mm512_permutexvar_pd(up8, lo);
-                    let s_hi = _mm512_permutex2var_pd(lo, carry, hi);
-                    let s_idx = _mm512_permutexvar_epi32(up16, idx);
-                    lo = _mm512_mask_blend_pd(at as u8, _mm512_mask_blend_pd(shift as u8, lo, s_lo), x);
-                    hi = _mm512_mask_blend_pd((at >> 8) as u8, _mm512_mask_blend_pd((shift >> 8) as u8, hi, s_hi), x);
-                    idx = _mm512_mask_blend_epi32(at, _mm512_mask_blend_epi32(shift, idx, s_idx), jv);
-                    len = (len + 1).min(k);
+                // SAFETY: as for the loads above (8 lanes of u32).
+                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
+                    u16::from(lanes),
+                    b.index.as_ptr().add(t).cast(),
+                )));
+                if let Some(sv) = skipv {
+                    m &= !_mm512_cmpeq_epi64_mask(iv, sv);
+                }
+                if m != 0 {
+                    let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
+                    // Sort the 8: bitonic network, ascending.
+                    let (kv, iv) = exchange(kv, iv, p1, wants_max(2, 1));
+                    let (kv, iv) = exchange(kv, iv, p2, wants_max(4, 2));
+                    let (kv, iv) = exchange(kv, iv, p1, wants_max(4, 1));
+                    let (kv, iv) = exchange(kv, iv, p4, wants_max(8, 4));
+                    let (kv, iv) = exchange(kv, iv, p2, wants_max(8, 2));
+                    let (kv, iv) = exchange(kv, iv, p1, wants_max(8, 1));
+                    // The smallest 16 of the 24: the high half against the
+                    // new ones reversed (a bitonic sequence of 16), then a
+                    // bitonic merge.
+                    let (rk, ri) = (_mm512_permutexvar_pd(rev, kv), _mm512_permutexvar_epi64(rev, iv));
+                    let take = lex_lt(rk, ri, hi, ihi);
+                    let (hk, hx) = (_mm512_mask_blend_pd(take, hi, rk), _mm512_mask_blend_epi64(take, ihi, ri));
+                    let keep = lex_lt(lo, ilo, hk, hx);
+                    let (l, li) = (_mm512_mask_blend_pd(keep, hk, lo), _mm512_mask_blend_epi64(keep, hx, ilo));
+                    let (h, hix) = (_mm512_mask_blend_pd(keep, lo, hk), _mm512_mask_blend_epi64(keep, ilo, hx));
+                    let (l, li) = exchange(l, li, p4, 0xF0);
+                    let (h, hix) = exchange(h, hix, p4, 0xF0);
+                    let (l, li) = exchange(l, li, p2, 0xCC);
+                    let (h, hix) = exchange(h, hix, p2, 0xCC);
+                    (lo, ilo) = exchange(l, li, p1, 0xAA);
+                    (hi, ihi) = exchange(h, hix, p1, 0xAA);
                 }
             }
             t += 8;
         }
-        // Slots from k on stay empty (k < 16 shifts entries past it).
+        // Slots from k on stay empty; len counts the real entries (finite
+        // keys) among the first k.
+        let live: u16 = ((1u32 << k) - 1) as u16;
         let dead = !live;
-        _mm512_storeu_pd(kp, _mm512_mask_blend_pd(dead as u8, lo, inf));
-        _mm512_storeu_pd(kp.add(8), _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf));
-        _mm512_storeu_si512(ip.cast(), _mm512_mask_blend_epi32(dead, idx, none));
-        out.len = len;
+        let lo = _mm512_mask_blend_pd(dead as u8, lo, inf);
+        let hi = _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf);
+        let ilo = _mm512_mask_blend_epi64(dead as u8, ilo, none);
+        let ihi = _mm512_mask_blend_epi64((dead >> 8) as u8, ihi, none);
+        _mm512_storeu_pd(kp, lo);
+        _mm512_storeu_pd(kp.add(8), hi);
+        _mm256_storeu_si256(ip.cast(), _mm512_cvtepi64_epi32(ilo));
+        _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
+        let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
+        out.len = real.count_ones() as usize;
     }
 
     /// The `k` candidates (samples of the winner's lattice neighbourhood)

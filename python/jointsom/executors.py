@@ -8,7 +8,9 @@ as they complete, so a sweep runs unchanged on a laptop or on a lab's
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
 import os
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from .errors import InvalidParameterError
@@ -20,6 +22,17 @@ def _init_worker():
     # One run per process: keep each worker's rayon pool to one thread so
     # that N workers use N cores, not N x cores.
     os.environ.setdefault("RAYON_NUM_THREADS", "1")
+    # A worker whose parent is killed (SIGKILL, no shutdown) would wait on
+    # the task queue forever: every worker holds both ends of its pipe, so
+    # it never sees end-of-file. Exit as soon as the parent is gone.
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_exit_with, args=(parent.sentinel,), daemon=True, name="jointsom-parent-watch").start()
+
+
+def _exit_with(sentinel):
+    multiprocessing.connection.wait([sentinel])
+    os._exit(1)
 
 
 class LocalExecutor:

@@ -32,6 +32,32 @@ def start(*args):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+def children(pid):
+    """Process ids whose parent is `pid` (Linux /proc; empty elsewhere)."""
+    out = []
+    if not os.path.isdir("/proc"):
+        return out
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    # pid (comm) state ppid ...: comm may hold spaces.
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def alive(pid):
+    """Whether `pid` runs (a zombie counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def kill_when_temp_appears(proc, folder, name, timeout=60.0, extra=0.0):
     """SIGKILL `proc` as soon as `.name.*.tmp` exists in `folder` (plus
     `extra` seconds). Returns whether the temporary file was seen."""
@@ -115,8 +141,17 @@ def test_killed_experiment_resumes_to_the_uninterrupted_rows(tmp_path):
     run = tmp_path / "run"
     p = start("experiment", "fig2c", "--quick", "--out", run, "-q")
     time.sleep(6.0)
+    workers = children(p.pid)
     p.send_signal(signal.SIGKILL)
     p.wait()
+    # The pool's workers do not outlive the killed sweep (they used to wait
+    # on the task queue forever).
+    if os.path.isdir("/proc"):
+        assert workers, "the sweep should have started pool workers by now"
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and any(alive(w) for w in workers):
+            time.sleep(0.2)
+        assert not any(alive(w) for w in workers), [w for w in workers if alive(w)]
     rows = CsvLog(run / "results.csv", RESULT_FIELDS).read_rows()  # a torn last line is dropped, not an error
     assert len(rows) < len(CsvLog(ref / "results.csv", RESULT_FIELDS).read_rows())
     for f in ("report.md", "report.html"):

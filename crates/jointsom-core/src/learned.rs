@@ -322,6 +322,14 @@ struct ByNode {
 /// at 10,000); larger maps find every winner by search.
 const WINNER_BALL_NODES: usize = 4096;
 
+/// The chord `T` of the node masks for the running `k`-th key `-|q.s_k|`
+/// (see `scan_mask`): `T^2 = |q|^2 + 1 - 2 |q.s_k| + 2e-12` (relative for
+/// large `q`); +inf (no pruning) while the key is +inf.
+#[inline]
+fn mask_radius(qq: f64, key: f64) -> f64 {
+    (qq + 1.0 + 2.0 * key + 2e-12 * qq.max(1.0)).max(2e-12).sqrt()
+}
+
 /// `min(|a - b|^2, |a + b|^2)`, componentwise (no cancellation).
 fn sign_free_dist2(a: Quat, b: Quat) -> f64 {
     let (a, b) = (a.to_array(), b.to_array());
@@ -817,17 +825,11 @@ impl LearnedConstraint {
         if out.len < k || count > 64 || !self.nodes.prune {
             return all;
         }
-        let worst_dot = -out.keys[k - 1];
-        let t = (qq + 1.0 - 2.0 * worst_dot + 2e-12 * qq.max(1.0)).max(2e-12).sqrt();
+        let t = mask_radius(qq, out.keys[k - 1]);
         if !t.is_finite() {
             return all;
         }
         let nb = &self.nodes;
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: AVX-512F was detected; `first + count <= nodes`.
-            return unsafe { self.scan_mask_avx512(q, qq, first, count, t) };
-        }
         let mut m = 0u64;
         for i in 0..count {
             let n = first + i;
@@ -843,6 +845,7 @@ impl LearnedConstraint {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
+    #[inline]
     unsafe fn scan_mask_avx512(&self, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
         use std::arch::x86_64::*;
         let nb = &self.nodes;
@@ -885,6 +888,7 @@ impl LearnedConstraint {
     /// key are offered.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
+    #[inline]
     unsafe fn scan_run_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
         use std::arch::x86_64::*;
         let b = &self.by_node;
@@ -933,6 +937,7 @@ impl LearnedConstraint {
     /// dependency chain of about 30 cycles per sample.)
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
+    #[inline]
     unsafe fn scan_run16_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
         use std::arch::x86_64::*;
         debug_assert!((1..=16).contains(&k));
@@ -1033,20 +1038,60 @@ impl LearnedConstraint {
     /// [`Self::nearest`] with the winner of `q` known.
     fn nearest_from(&self, q: Quat, win: usize, skip: Option<u32>) -> Nearest {
         let mut out = Nearest::new();
-        let k = self.params.k.min(K_MAX);
-        let l = self.som.lattice();
-        let (r0, c0, l0) = l.coords(win);
-        let reach = self.params.reach;
-        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
         #[cfg(target_arch = "x86_64")]
-        let simd = std::arch::is_x86_feature_detected!("avx512f");
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512F was detected.
+            unsafe { self.scan_box_avx512(q, win, skip, &mut out) };
+            return out;
+        }
+        let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
-        let scan = |out: &mut Nearest, a: usize, b: usize| {
-            let (o, end) = (self.by_node.start[a], self.by_node.start[b + 1]);
+        self.visit_box(win, &mut out, |out, base, c_lo, c_hi| {
+            let first = base + c_lo;
+            let mut m = self.scan_mask(q, qq, first, c_hi - c_lo + 1, k, out);
+            while m != 0 {
+                let a = m.trailing_zeros() as usize;
+                let len = (!(m >> a)).trailing_zeros() as usize;
+                let (o, end) = (self.by_node.start[first + a], self.by_node.start[first + a + len]);
+                self.scan_run(q, o, end, k, skip, out);
+                m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
+            }
+        });
+        out
+    }
 
-            #[cfg(target_arch = "x86_64")]
-            if simd {
-                // SAFETY: AVX-512F was detected.
+    /// [`Self::nearest_from`] with AVX-512 throughout, so that the node
+    /// masks and the sample scans inline into one loop over the rows; the
+    /// mask radius `T` is recomputed only when the `k`-th key changes.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_box_avx512(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        let k = self.params.k.min(K_MAX);
+        let qq = q.norm_squared();
+        let prune = self.nodes.prune;
+        let mut cache = (f64::NAN, f64::NAN);
+        self.visit_box(win, out, |out, base, c_lo, c_hi| {
+            let first = base + c_lo;
+            let count = c_hi - c_lo + 1;
+            let all = if count >= 64 { u64::MAX } else { (1u64 << count) - 1 };
+            let mut m = if out.len < k || count > 64 || !prune {
+                all
+            } else {
+                let key = out.keys[k - 1];
+                if key.to_bits() != cache.0.to_bits() {
+                    cache = (key, mask_radius(qq, key));
+                }
+                // SAFETY: AVX-512F (this function's); first + count <= nodes.
+                if cache.1.is_finite() { unsafe { self.scan_mask_avx512(q, qq, first, count, cache.1) } } else { all }
+            };
+            while m != 0 {
+                let a = m.trailing_zeros() as usize;
+                let len = (!(m >> a)).trailing_zeros() as usize;
+                let (o, end) = (self.by_node.start[first + a], self.by_node.start[first + a + len]);
+                // SAFETY: AVX-512F (this function's).
                 unsafe {
                     if k <= 16 {
                         self.scan_run16_avx512(q, o, end, k, skip, out);
@@ -1054,25 +1099,22 @@ impl LearnedConstraint {
                         self.scan_run_avx512(q, o, end, k, skip, out);
                     }
                 }
-                return;
-            }
-            self.scan_run(q, o, end, k, skip, out);
-        };
-        // Nodes `base + c_lo ..= base + c_hi`, less those that cannot hold
-        // one of the k nearest (`scan_mask`), in runs of consecutive nodes.
-        let run = |out: &mut Nearest, base: usize, c_lo: usize, c_hi: usize| {
-            let first = base + c_lo;
-            let mut m = self.scan_mask(q, qq, first, c_hi - c_lo + 1, k, out);
-            while m != 0 {
-                let a = m.trailing_zeros() as usize;
-                let len = (!(m >> a)).trailing_zeros() as usize;
-                scan(out, first + a, first + a + len - 1);
                 m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
             }
-        };
-        // The winner's immediate neighbourhood first, so that the k-th key
-        // is tight before the wider scan (fewer insertions); then the rest
-        // of the box, skipping what was scanned. The set found is the same.
+        });
+    }
+
+    /// The rows of nodes the neighbour scan visits, as `visit(out, base,
+    /// c_lo, c_hi)` for nodes `base + c_lo ..= base + c_hi`: the winner's
+    /// immediate neighbourhood first, so that the k-th key is tight before
+    /// the wider scan (fewer insertions), then the rest of the reach box,
+    /// skipping what was visited. The set found is the same in any order.
+    #[inline(always)]
+    fn visit_box(&self, win: usize, out: &mut Nearest, mut visit: impl FnMut(&mut Nearest, usize, usize, usize)) {
+        let l = self.som.lattice();
+        let (r0, c0, l0) = l.coords(win);
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
         let inner = reach.min(1);
         let span = |c: usize, r: usize, n: usize| (c.saturating_sub(r), (c + r).min(n - 1));
         let (ia, ib) = span(c0, inner, l.cols);
@@ -1080,7 +1122,7 @@ impl LearnedConstraint {
         let (la, lb) = span(l0, inner, l.layers);
         for li in la..=lb {
             for ri in ra..=rb {
-                run(&mut out, (li * l.rows + ri) * l.cols, ia, ib);
+                visit(out, (li * l.rows + ri) * l.cols, ia, ib);
             }
         }
         for li in l0.saturating_sub(reach)..=(l0 + reach).min(l.layers - 1) {
@@ -1088,17 +1130,16 @@ impl LearnedConstraint {
                 let base = (li * l.rows + ri) * l.cols;
                 if (la..=lb).contains(&li) && (ra..=rb).contains(&ri) {
                     if ca < ia {
-                        run(&mut out, base, ca, ia - 1);
+                        visit(out, base, ca, ia - 1);
                     }
                     if ib < cb {
-                        run(&mut out, base, ib + 1, cb);
+                        visit(out, base, ib + 1, cb);
                     }
                 } else {
-                    run(&mut out, base, ca, cb);
+                    visit(out, base, ca, cb);
                 }
             }
         }
-        out
     }
 
     /// The tangent-space offset from `q` to its local hull (zero inside).

@@ -202,6 +202,9 @@ pub struct LearnedConstraint {
     owned: Vec<Vec<u32>>,
     /// Each sample's node.
     owner: Vec<u32>,
+    /// The neighbour scan may use AVX-512 (detected; tests turn it off to
+    /// check the portable path against it).
+    simd: bool,
     /// Per node `o`, a distance below which `o`'s weight proves the winner
     /// within `reach` of `o` (see [`Self::winner_near`]): half the
     /// smallest sign-free distance from `o`'s weight to a node beyond
@@ -488,6 +491,10 @@ impl LearnedConstraint {
             samples,
             owned,
             owner: owners.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            simd: std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            simd: false,
             winner_ball: Vec::new(),
             params,
             h: 0.0,
@@ -1039,8 +1046,8 @@ impl LearnedConstraint {
     fn nearest_from(&self, q: Quat, win: usize, skip: Option<u32>) -> Nearest {
         let mut out = Nearest::new();
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: AVX-512F was detected.
+        if self.simd {
+            // SAFETY: AVX-512F was detected (`simd`).
             unsafe { self.scan_box_avx512(q, win, skip, &mut out) };
             return out;
         }
@@ -1548,11 +1555,17 @@ mod tests {
                 let scaled: Vec<Quat> =
                     queries.iter().step_by(3).zip([0.5, 3.0].iter().cycle()).map(|(q, &f)| Quat::from_xyzw(q.x * f, q.y * f, q.z * f, q.w * f)).collect();
                 queries.extend(scaled);
+                // The vector scan where the CPU has it, and the portable one.
+                let mut portable = c.clone();
+                portable.simd = false;
                 for (i, &q) in queries.iter().enumerate() {
                     let skip = (i % 3 == 0).then_some((i * 7 % data.len()) as u32);
-                    let got = c.nearest(q, skip);
-                    let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                    assert_eq!(got, nearest_reference(&c, q, skip), "k {k} lattice {lattice:?} query {i}");
+                    let want = nearest_reference(&c, q, skip);
+                    for c in [&c, &portable] {
+                        let got = c.nearest(q, skip);
+                        let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                        assert_eq!(got, want, "k {k} lattice {lattice:?} query {i} simd {}", c.simd);
+                    }
                 }
             }
         }

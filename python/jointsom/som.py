@@ -247,8 +247,7 @@ class QuaternionSOM:
         """Index of the winning node for each orientation (scalar-last ``q``
         unless ``scalar_first``); an int for a single quaternion."""
         som, arr, single, strict = self._query(q, scalar_first)
-        idx, _, _ = som.winners(arr, strict)
-        return output_rows(idx.astype(np.intp), single)
+        return output_rows(som.winner_indices(arr, strict), single)
 
     def distance(self, q, *, scalar_first: bool = False):
         """Euclidean 4-D distance from each orientation (sign chosen per

@@ -564,6 +564,22 @@ impl Som {
             });
     }
 
+    /// `f` of each query's winner, written into `out` in parallel (for
+    /// callers that keep one column, such as NumPy's `intp` indices,
+    /// without a second pass).
+    ///
+    /// # Panics
+    /// If `out`'s length differs from `qs`.
+    pub fn winners_map_into<T: Send>(&self, qs: &[Quat], mode: SignMode, out: &mut [T], f: impl Fn(Winner) -> T + Sync) {
+        assert_eq!(out.len(), qs.len(), "output length");
+        const CHUNK: usize = 2048;
+        qs.par_chunks(CHUNK).zip(out.par_chunks_mut(CHUNK)).for_each(|(q, o)| {
+            for (q, o) in q.iter().zip(o.iter_mut()) {
+                *o = f(self.winner(*q, mode));
+            }
+        });
+    }
+
     /// The paper's correction of each query: its winner's weights,
     /// normalised (each prototype once), in parallel.
     ///
@@ -891,6 +907,26 @@ mod tests {
         assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "max_epochs", .. })));
         let p = SomParams { init_range: f64::NAN, ..SomParams::default() };
         assert!(matches!(p.check(), Err(Error::InvalidParameter { name: "init_range", .. })));
+    }
+
+    #[test]
+    fn winners_map_into_matches_winners_for_any_thread_count() {
+        let data = spiral(3000);
+        let params = SomParams { lattice: Lattice::grid(12, 12), max_epochs: 5, ..SomParams::default() };
+        let (som, _) = train(&params, &data, 4, &mut |_| true).unwrap();
+        let qs: Vec<Quat> = (0..5000).map(|i| {
+            let t = i as f64 * 0.37;
+            Quat::from_xyzw(t.sin(), (1.3 * t).cos(), (0.7 * t).sin(), 0.5 + t.cos()).try_normalize().unwrap()
+        }).collect();
+        for mode in [SignMode::Strict, SignMode::Nearest] {
+            let want: Vec<isize> = som.winners(&qs, mode).iter().map(|w| w.index as isize).collect();
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let mut got = vec![-1isize; qs.len()];
+                pool.install(|| som.winners_map_into(&qs, mode, &mut got, |w| w.index as isize));
+                assert_eq!(got, want, "{mode:?}, {threads} threads");
+            }
+        }
     }
 
     #[test]

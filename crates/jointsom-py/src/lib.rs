@@ -528,6 +528,15 @@ impl PySom {
         Ok((idx.into_pyarray(py), d.into_pyarray(py), f.into_pyarray(py)))
     }
 
+    /// Winner indices only, as NumPy `intp` (what `QuaternionSOM.winner`
+    /// returns), without the distance and flip columns.
+    fn winner_indices<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray1<isize>>> {
+        let q = quats(&q, "q")?;
+        let mut idx = vec![0isize; q.len()];
+        detach(py, || self.inner.winners_map_into(q, sign_mode(strict), &mut idx, |w| w.index as isize));
+        Ok(idx.into_pyarray(py))
+    }
+
     /// The paper's correction: each query's winning prototype, normalised.
     fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;

@@ -1207,43 +1207,32 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
             _mm512_set1_pd(q[2]),
             _mm512_set1_pd(q[3]),
         );
-        let dist = |o: usize| {
-            // SAFETY: o + 8 <= body <= n.
-            let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
-            let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
-            let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
-            let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
-            _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
-                    _mm512_mul_pd(dz, dz),
-                ),
-                _mm512_mul_pd(dw, dw),
-            )
-        };
+        let qv = [qx, qy, qz, qw];
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(-1);
         let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
-        let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
         if keep_keys {
-            // The blocks holding candidates, listed without a branch per
-            // block (which ones hold candidates is data-dependent and
-            // mispredicted often, ties spanning lattice patches), then
-            // measured with both halves always computed.
-            let mut list = MaybeUninit::<[(u16, u16); SCRATCH_KEYS / 16]>::uninit();
-            let lp = list.as_mut_ptr().cast::<(u16, u16)>();
-            let mut cnt = 0usize;
+            // Each block's candidate lanes, one mask store per block
+            // (which blocks hold candidates is data-dependent and
+            // mispredicted often, ties spanning lattice patches), then the
+            // exact distances of the candidate halves only.
+            let mut masks = MaybeUninit::<BlockMasks>::uninit();
+            let mp = masks.as_mut_ptr().cast::<u16>();
+            let blocks = body / 16;
+            if blocks > 0 {
+                // SAFETY: the last group of 16 masks lies inside the
+                // struct (blocks <= SCRATCH_KEYS / 16), 32-byte aligned.
+                _mm256_store_si256(mp.add((blocks - 1) / 16 * 16).cast(), _mm256_setzero_si256());
+            }
             let mut o = 0;
             while o < body {
-                let c = _mm512_cmple_epu32_mask(_mm512_load_si512(sp.add(o).cast()), tkv);
-                // SAFETY: cnt <= o / 16 < SCRATCH_KEYS / 16.
-                lp.add(cnt).write(((o / 16) as u16, c));
-                cnt += usize::from(c != 0);
+                // SAFETY: o / 16 < blocks.
+                mp.add(o / 16).write(_mm512_cmple_epu32_mask(_mm512_load_si512(sp.add(o).cast()), tkv));
                 o += 16;
             }
-            // SAFETY: entries below cnt were written above; every listed
-            // block lies below body.
-            return verify_listed(w, q, std::slice::from_raw_parts(lp, cnt), body);
+            // SAFETY: masks 0..blocks written, the rest of their group
+            // zeroed; 16 * blocks = body <= n.
+            return verify_masked(w, q, &*masks.as_ptr(), blocks);
         }
         let mut idx = iota;
         let mut o = 0;
@@ -1252,21 +1241,12 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
             let c = _mm512_cmple_epu32_mask(k, tkv);
             if c != 0 {
                 let (lo, hi) = (c as u8, (c >> 8) as u8);
+                // SAFETY: o + 16 <= body <= n.
                 if lo != 0 {
-                    let d = dist(o);
-                    let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lo, d, b0);
-                    b0 = _mm512_mask_blend_pd(lt, b0, d);
-                    i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+                    fold8(&mut b0, &mut i0, exact8(w, qv, o), lo, o);
                 }
                 if hi != 0 {
-                    let d = dist(o + 8);
-                    let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(hi, d, b1);
-                    b1 = _mm512_mask_blend_pd(lt, b1, d);
-                    i1 = _mm512_mask_blend_epi64(
-                        lt,
-                        i1,
-                        _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64 + 8)),
-                    );
+                    fold8(&mut b1, &mut i1, exact8(w, qv, o + 8), hi, o + 8);
                 }
             }
             idx = _mm512_add_epi32(idx, step);
@@ -1407,9 +1387,10 @@ unsafe fn avx512_ties_dot(w: &Weights<'_>, s: &Weights32<'_>, norms: &[f32], q: 
 struct BlockMasks([u16; SCRATCH_KEYS / 16]);
 
 /// The exact winner among the candidate lanes of `masks` (blocks
-/// `0..blocks`; the rest of the last group of 16 masks zero), kept as
-/// [`verify_listed`] keeps them, but measuring only the halves of a block
-/// (8 nodes, one f64 vector) that hold a candidate: about 8 halves per
+/// `0..blocks`; the rest of the last group of 16 masks zero), kept as the
+/// f64 kernel keeps them (lane-wise best, then lowest index), then the
+/// scalar tail from `16 * blocks`. Only the halves of a block (8 nodes,
+/// one f64 vector) that hold a candidate are measured: about 8 halves per
 /// presentation in training with learning rate 1, against 14 for whole
 /// blocks. The halves are found from bitmaps (one bit per block for its
 /// low and for its high half) built 16 blocks at a time, so there is no
@@ -1434,24 +1415,12 @@ unsafe fn verify_masked(w: &Weights<'_>, q: [f64; 4], masks: &BlockMasks, blocks
         lo[g / 4] |= u64::from(_mm512_test_epi32_mask(v, low8)) << (16 * (g % 4));
         hi[g / 4] |= u64::from(_mm512_test_epi32_mask(v, high8)) << (16 * (g % 4));
     }
-    let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
-    let dist = |o: usize| {
-        // SAFETY: o + 8 <= 16 * blocks <= n (the caller's promise).
-        let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
-        let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
-        let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
-        let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
-        _mm512_add_pd(
-            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
-            _mm512_mul_pd(dw, dw),
-        )
-    };
+    let qv = q.map(|c| _mm512_set1_pd(c));
     let inf = _mm512_set1_pd(f64::INFINITY);
     let none = _mm512_set1_epi64(-1);
-    let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
     // Low halves into (b0, i0), high halves into (b1, i1), each in
     // increasing node order: lane-wise the smallest distance, then the
-    // lowest index, as in `verify_listed`.
+    // lowest index.
     let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
     for word in 0..groups.div_ceil(4) {
         let mut bits = lo[word];
@@ -1459,66 +1428,59 @@ unsafe fn verify_masked(w: &Weights<'_>, q: [f64; 4], masks: &BlockMasks, blocks
             let b = 64 * word + bits.trailing_zeros() as usize;
             bits &= bits - 1;
             let o = 16 * b;
-            let d = dist(o);
-            let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(masks.0[b] as u8, d, b0);
-            b0 = _mm512_mask_blend_pd(lt, b0, d);
-            i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+            // SAFETY: o + 8 <= 16 * blocks <= n (the caller's promise).
+            fold8(&mut b0, &mut i0, exact8(w, qv, o), masks.0[b] as u8, o);
         }
         let mut bits = hi[word];
         while bits != 0 {
             let b = 64 * word + bits.trailing_zeros() as usize;
             bits &= bits - 1;
             let o = 16 * b + 8;
-            let d = dist(o);
-            let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>((masks.0[b] >> 8) as u8, d, b1);
-            b1 = _mm512_mask_blend_pd(lt, b1, d);
-            i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
+            // SAFETY: as above.
+            fold8(&mut b1, &mut i1, exact8(w, qv, o), (masks.0[b] >> 8) as u8, o);
         }
     }
     scalar(*w, q, 16 * blocks, merge_two_avx512(b0, b1, i0, i1))
 }
 
-/// The exact winner among the listed candidates (`(block of 16, lane
-/// mask)`, blocks in increasing order below `body`), kept as the f64
-/// kernel keeps them (lane-wise best, then lowest index), then the scalar
-/// tail from `body`. Both halves of a block are always measured.
+/// Exact f64 squared distances from `q` (broadcast in `qv`) to nodes
+/// `o..o + 8`, in the scalar loop's order of operations (no fused
+/// multiply-add), so bit for bit its distances.
 ///
 /// # Safety
-/// AVX-512F; `16 * (block + 1) <= body <= n` for every entry.
+/// AVX-512F; `o + 8` at most every column's length.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn verify_listed(w: &Weights<'_>, q: [f64; 4], list: &[(u16, u16)], body: usize) -> (usize, f64) {
+unsafe fn exact8(w: &Weights<'_>, qv: [std::arch::x86_64::__m512d; 4], o: usize) -> std::arch::x86_64::__m512d {
     use std::arch::x86_64::*;
-    let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
-    let dist = |o: usize| {
-        // SAFETY: o + 8 <= body <= n (the caller's promise).
-        let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qx);
-        let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qy);
-        let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
-        let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
-        _mm512_add_pd(
-            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
-            _mm512_mul_pd(dw, dw),
-        )
-    };
-    let inf = _mm512_set1_pd(f64::INFINITY);
-    let none = _mm512_set1_epi64(-1);
-    let (mut b0, mut b1, mut i0, mut i1) = (inf, inf, none, none);
-    let iota8 = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
-    for &(blk, c) in list {
-        let o = blk as usize * 16;
-        let (lo, hi) = (c as u8, (c >> 8) as u8);
-        let d = dist(o);
-        let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lo, d, b0);
-        b0 = _mm512_mask_blend_pd(lt, b0, d);
-        i0 = _mm512_mask_blend_epi64(lt, i0, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64)));
-        let d = dist(o + 8);
-        let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(hi, d, b1);
-        b1 = _mm512_mask_blend_pd(lt, b1, d);
-        i1 = _mm512_mask_blend_epi64(lt, i1, _mm512_add_epi64(iota8, _mm512_set1_epi64(o as i64 + 8)));
-    }
-    scalar(*w, q, body, merge_two_avx512(b0, b1, i0, i1))
+    let dx = _mm512_sub_pd(_mm512_loadu_pd(w.x.as_ptr().add(o)), qv[0]);
+    let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qv[1]);
+    let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qv[2]);
+    let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qv[3]);
+    _mm512_add_pd(
+        _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
+        _mm512_mul_pd(dw, dw),
+    )
+}
+
+/// Folds the lanes `mask` of `d` (nodes `o..o + 8`) into a lane-wise
+/// `(best, index)` accumulator: only a strictly smaller distance replaces,
+/// so with nodes folded in increasing order ties keep the lower index.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn fold8(
+    best: &mut std::arch::x86_64::__m512d,
+    index: &mut std::arch::x86_64::__m512i,
+    d: std::arch::x86_64::__m512d,
+    mask: u8,
+    o: usize,
+) {
+    use std::arch::x86_64::*;
+    let lt = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(mask, d, *best);
+    *best = _mm512_mask_blend_pd(lt, *best, d);
+    *index = _mm512_mask_blend_epi64(lt, *index, _mm512_add_epi64(_mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0), _mm512_set1_epi64(o as i64)));
 }
 
 /// Two lane-wise (distance, index) accumulators to one answer: the

@@ -29,10 +29,23 @@ fn main() {
         Some(f) => read(f.split(',').next().unwrap()),
         None => spiral_cap(5000, 90f64.to_radians()),
     };
-    let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
-    let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
     let reach = std::env::var("JOINTSOM_PROBE_REACH").ok().and_then(|r| r.parse().ok()).unwrap_or(4);
-    let lc = LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, ..LearnedParams::default() }).unwrap();
+    // JOINTSOM_PROBE_MODEL=protos.bin,owners.bin,rows,cols,layers,margin: a
+    // map and owners dumped from Python (f64 rows, u32 owners).
+    let lc = if let Ok(m) = std::env::var("JOINTSOM_PROBE_MODEL") {
+        let f: Vec<&str> = m.split(',').collect();
+        let protos = read(f[0]);
+        let owners: Vec<u32> = std::fs::read(f[1]).unwrap().chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
+        let n = |i: usize| f[i].parse::<usize>().unwrap();
+        let lattice = jointsom_core::som::Lattice { rows: n(2), cols: n(3), layers: n(4) };
+        let som = jointsom_core::som::Som::from_prototypes(lattice, &protos).unwrap();
+        let margin: f64 = f[5].parse().unwrap();
+        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, margin, ..LearnedParams::default() }).unwrap()
+    } else {
+        let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
+        let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
+        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, ..LearnedParams::default() }).unwrap()
+    };
     let n = 20_000;
     let mut sphere: Vec<Quat> = (0..n)
         .map(|i| {

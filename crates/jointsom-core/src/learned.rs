@@ -27,6 +27,13 @@
 //! For the same reason the hull distance is never taken below
 //! `nearest - locality`.
 //!
+//! Neighbour search: the `k` nearest candidates are found by scanning the
+//! reach box node by node, each node skipped when its ball of samples is
+//! farther than the running `k`-th; or, for a query close to a sample,
+//! from that sample's precomputed list of nearest samples, read only as
+//! far as the triangle inequality requires (same set, same order; see
+//! `nearest_by_list`).
+//!
 //! The test works in 3-D tangent space, so it serves both swing-only data
 //! (samples on a 2-D sheet, whose hull is flat: a query off the sheet, with
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
@@ -239,7 +246,41 @@ pub struct LearnedConstraint {
     /// The validity test's shortcut thresholds for the current margin
     /// (see [`Shortcuts`]).
     cuts: Shortcuts,
+    /// Each sample's nearest other samples, for the neighbour search from
+    /// a sample near the query (see [`Self::nearest_by_list`]).
+    lists: SampleLists,
+    /// Each sample's node as packed lattice coordinates (`row | col << 10
+    /// | layer << 20`; empty when a side exceeds 1024), for the test that a
+    /// sample is a candidate of a winner.
+    coord: Vec<u32>,
 }
+
+/// The `len` nearest other samples of every sample, by the sign-free chord
+/// `min(|s - x|, |s + x|)`: sample `i`'s are `index[i * len..(i + 1) *
+/// len]`, ascending by chord (ties by index), with the chords rounded down
+/// (f32). Every sample not in the list is at least the last chord away.
+#[derive(Clone, Debug, Default)]
+struct SampleLists {
+    len: usize,
+    index: Vec<u32>,
+    chord: Vec<f32>,
+    /// Per sample, the largest lattice (Chebyshev) distance from its node
+    /// to the nodes of its list's samples: when its node is within `reach -
+    /// span` of a winner, the whole list is of that winner's candidates.
+    span: Vec<usize>,
+}
+
+/// Most samples for which [`SampleLists`] are built (by brute force, in
+/// O(n^2): about 40 ms at 5,000 samples and 300 ms at 20,000 on the
+/// benchmark machine); larger sets search every query's reach box.
+const LIST_SAMPLES: usize = 10_000;
+
+/// Entries per sample in [`SampleLists`].
+const LIST_LEN: usize = 48;
+
+/// [`LearnedConstraint::nearest_by_list`] is tried only for queries within
+/// this fraction of the list's last chord from the list's sample.
+const LIST_REACH: f64 = 0.3;
 
 /// An angle threshold `theta` as the tests `angle <= theta` need it
 /// without log maps: the angle of `r` (sign-aligned, `w >= 0`) is
@@ -396,6 +437,50 @@ const fn wants_max(k: usize, j: usize) -> u8 {
     m
 }
 
+/// One block of 8 `(key, index)` pairs into the ascending 16 nearest held
+/// as `(lo, ilo)`, `(hi, ihi)`: a bitonic network sorts the block, then the
+/// smallest 16 of the 24 are taken by a bitonic merge (the high half
+/// against the block reversed, a bitonic sequence of 16). Lanes not
+/// offered come as `(+inf, u32::MAX)`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn merge_block(
+    lo: std::arch::x86_64::__m512d,
+    ilo: std::arch::x86_64::__m512i,
+    hi: std::arch::x86_64::__m512d,
+    ihi: std::arch::x86_64::__m512i,
+    kv: std::arch::x86_64::__m512d,
+    iv: std::arch::x86_64::__m512i,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512i, std::arch::x86_64::__m512d, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    // Partners at lane distance 1, 2 and 4, and the reversal.
+    let p1 = _mm512_set_epi64(6, 7, 4, 5, 2, 3, 0, 1);
+    let p2 = _mm512_set_epi64(5, 4, 7, 6, 1, 0, 3, 2);
+    let p4 = _mm512_set_epi64(3, 2, 1, 0, 7, 6, 5, 4);
+    let rev = _mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7);
+    // Sort the 8: bitonic network, ascending.
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(2, 1));
+    let (kv, iv) = exchange(kv, iv, p2, wants_max(4, 2));
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(4, 1));
+    let (kv, iv) = exchange(kv, iv, p4, wants_max(8, 4));
+    let (kv, iv) = exchange(kv, iv, p2, wants_max(8, 2));
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(8, 1));
+    let (rk, ri) = (_mm512_permutexvar_pd(rev, kv), _mm512_permutexvar_epi64(rev, iv));
+    let take = lex_lt(rk, ri, hi, ihi);
+    let (hk, hx) = (_mm512_mask_blend_pd(take, hi, rk), _mm512_mask_blend_epi64(take, ihi, ri));
+    let keep = lex_lt(lo, ilo, hk, hx);
+    let (l, li) = (_mm512_mask_blend_pd(keep, hk, lo), _mm512_mask_blend_epi64(keep, hx, ilo));
+    let (h, hix) = (_mm512_mask_blend_pd(keep, lo, hk), _mm512_mask_blend_epi64(keep, ilo, hx));
+    let (l, li) = exchange(l, li, p4, 0xF0);
+    let (h, hix) = exchange(h, hix, p4, 0xF0);
+    let (l, li) = exchange(l, li, p2, 0xCC);
+    let (h, hix) = exchange(h, hix, p2, 0xCC);
+    let (lo, ilo) = exchange(l, li, p1, 0xAA);
+    let (hi, ihi) = exchange(h, hix, p1, 0xAA);
+    (lo, ilo, hi, ihi)
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -505,9 +590,23 @@ impl LearnedConstraint {
             reach_radius: Vec::new(),
             nodes: NodeBounds::default(),
             cuts: Shortcuts::default(),
+            lists: SampleLists::default(),
+            coord: Vec::new(),
         };
+        let l = c.som.lattice();
+        if l.rows <= 1024 && l.cols <= 1024 && l.layers <= 1024 {
+            c.coord = c
+                .owner
+                .iter()
+                .map(|&o| {
+                    let (r, col, y) = l.coords(o as usize);
+                    (r | col << 10 | y << 20) as u32
+                })
+                .collect();
+        }
         c.reach_radius = c.reach_radii();
         c.winner_ball = c.winner_balls();
+        c.lists = c.sample_lists();
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
         let k = c.params.k;
@@ -638,6 +737,288 @@ impl LearnedConstraint {
     /// w_o| > |y -+ w_o|` (triangle inequality), so it cannot win, nor tie.
     fn winner_near(&self, y: Quat, o: usize) -> bool {
         sign_free_dist2(y, self.som.prototype(o)).sqrt() < self.winner_ball[o]
+    }
+
+    /// [`SampleLists`] by brute force over all pairs, in parallel; none
+    /// (`len` 0) above [`LIST_SAMPLES`] samples or for non-unit samples.
+    fn sample_lists(&self) -> SampleLists {
+        use rayon::prelude::*;
+        let n = self.samples.len();
+        let len = LIST_LEN.min(n - 1);
+        if n > LIST_SAMPLES || len == 0 || !self.nodes.prune {
+            return SampleLists::default();
+        }
+        let rows: Vec<(Vec<u32>, Vec<f32>)> = crate::parallel::install(|| {
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    #[cfg(target_arch = "x86_64")]
+                    if self.simd {
+                        // SAFETY: AVX-512F was detected (`simd`).
+                        return unsafe { self.list_of_avx512(i, len) };
+                    }
+                    self.list_of_plain(i, len)
+                })
+                .collect()
+        });
+        let mut out = SampleLists { len, index: Vec::with_capacity(n * len), chord: Vec::with_capacity(n * len), span: Vec::with_capacity(n) };
+        let l = self.som.lattice();
+        for (p, (i, c)) in rows.into_iter().enumerate() {
+            let o = self.owner[p] as usize;
+            out.span.push(i.iter().map(|&j| l.chebyshev(o, self.owner[j as usize] as usize)).max().unwrap_or(0));
+            out.index.extend(i);
+            out.chord.extend(c);
+        }
+        out
+    }
+
+    /// Sample `i`'s list: its `len` smallest keys `-|s_i.x|` over the
+    /// other samples (ties by index), ascending, as indices and chords
+    /// rounded down. A running threshold keeps the candidates at or below
+    /// it, cut back to `len` whenever `4 len` have gathered; `block(o, thr)`
+    /// gives the keys of samples `o..o + 8` (by node) and the lanes at or
+    /// below `thr`.
+    #[inline(always)]
+    fn list_of(&self, i: usize, len: usize, block: impl Fn(usize, f64) -> ([f64; 8], u8)) -> (Vec<u32>, Vec<f32>) {
+        let b = &self.by_node;
+        let n = b.x.len();
+        let by = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        let mut keys: Vec<(f64, u32)> = Vec::with_capacity(4 * len + 1);
+        let mut thr = f64::INFINITY;
+        for o in (0..n).step_by(8) {
+            let (kb, mut hit) = block(o, thr);
+            while hit != 0 {
+                let l = hit.trailing_zeros() as usize;
+                hit &= hit - 1;
+                let j = b.index[o + l];
+                if kb[l] <= thr && j as usize != i {
+                    keys.push((kb[l], j));
+                    if keys.len() >= 4 * len {
+                        keys.select_nth_unstable_by(len - 1, by);
+                        keys.truncate(len);
+                        thr = keys[len - 1].0;
+                    }
+                }
+            }
+        }
+        if len < keys.len() {
+            keys.select_nth_unstable_by(len - 1, by);
+            keys.truncate(len);
+        }
+        keys.sort_unstable_by(by);
+        let chords = keys
+            .iter()
+            .map(|&(key, _)| {
+                // chord^2 = 2 - 2 |p.x| for unit p, x; rounded down with
+                // room for the rounding of the key.
+                let c = (2.0 + 2.0 * key - 1e-14).max(0.0).sqrt();
+                let f = c as f32;
+                if f64::from(f) > c { f.next_down().max(0.0) } else { f }
+            })
+            .collect();
+        (keys.into_iter().map(|k| k.1).collect(), chords)
+    }
+
+    /// [`Self::list_of`] with the keys computed one at a time.
+    fn list_of_plain(&self, i: usize, len: usize) -> (Vec<u32>, Vec<f32>) {
+        let b = &self.by_node;
+        let p = self.samples[i];
+        let n = b.x.len();
+        self.list_of(i, len, |o, thr| {
+            let mut kb = [f64::INFINITY; 8];
+            let mut hit = 0u8;
+            for (l, key) in kb.iter_mut().enumerate().take(n - o) {
+                let t = o + l;
+                *key = -(p.x * b.x[t] + p.y * b.y[t] + p.z * b.z[t] + p.w * b.w[t]).abs();
+                hit |= u8::from(*key <= thr) << l;
+            }
+            (kb, hit)
+        })
+    }
+
+    /// [`Self::list_of`] with AVX-512 keys (the same keys: no fused
+    /// operations).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn list_of_avx512(&self, i: usize, len: usize) -> (Vec<u32>, Vec<f32>) {
+        use std::arch::x86_64::*;
+        let b = &self.by_node;
+        let p = self.samples[i];
+        let n = b.x.len();
+        let (px, py, pz, pw) = (_mm512_set1_pd(p.x), _mm512_set1_pd(p.y), _mm512_set1_pd(p.z), _mm512_set1_pd(p.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        self.list_of(i, len, #[inline(always)] |o, thr| {
+            let lanes: u8 = if n - o >= 8 { 0xFF } else { (1u8 << (n - o)) - 1 };
+            // SAFETY: AVX-512F (this function's); masked-off lanes are not
+            // read.
+            unsafe {
+                let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(o));
+                let d = _mm512_add_pd(
+                    _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(px, ld(&b.x)), _mm512_mul_pd(py, ld(&b.y))), _mm512_mul_pd(pz, ld(&b.z))),
+                    _mm512_mul_pd(pw, ld(&b.w)),
+                );
+                let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+                let hit = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(thr));
+                let mut kb = [0.0f64; 8];
+                if hit != 0 {
+                    _mm512_storeu_pd(kb.as_mut_ptr(), key);
+                }
+                (kb, hit)
+            }
+        })
+    }
+
+    /// Whether sample `j` is a candidate of a query whose winner has packed
+    /// coordinates `w` (see `coord`).
+    #[inline(always)]
+    fn in_box(&self, j: u32, w: u32) -> bool {
+        let c = self.coord[j as usize];
+        let r = self.params.reach as u32;
+        let d = |s: u32| ((c >> s) & 1023).abs_diff((w >> s) & 1023) <= r;
+        d(0) && d(10) && d(20)
+    }
+
+    /// [`Self::nearest_from`]`(q, win, None)` found from sample `p` (any
+    /// sample, best one near `q`) through its list: with `d = chord(q, p)`
+    /// and `T` the chord of the running `k`-th key, a sample `x` with
+    /// `chord(p, x) > d + T` is farther than `T` from `q` (triangle
+    /// inequality for the sign-free chord), so the list, ascending by that
+    /// chord, is read only until its chords pass `d + T`; the samples it
+    /// offers are those of the candidates (the winner's reach box), so the
+    /// set and order are those of the box scan. `None` when the list ends
+    /// before that proof (then the caller scans the box).
+    fn nearest_by_list(&self, q: Quat, win: usize, p: u32, out: &mut Nearest) -> bool {
+        let len = self.lists.len;
+        if len == 0 || self.coord.is_empty() {
+            return false;
+        }
+        let k = self.params.k.min(K_MAX);
+        let qq = q.norm_squared();
+        let wc = {
+            let (r, c, y) = self.som.lattice().coords(win);
+            (r | c << 10 | y << 20) as u32
+        };
+        // Squared chords from keys: `|q -+ x|^2 = |q|^2 + 1 - 2 |q.x|`
+        // for unit x, computed to about 1e-15 (unit scale); `d` is rounded
+        // up by more than that, the lists' chords down.
+        let room = 1e-14 * qq.max(1.0);
+        let d = (qq + 1.0 - 2.0 * q.dot(self.samples[p as usize]).abs() + room).max(0.0).sqrt();
+        // x cannot enter when `chord(p, x) - d`, a lower bound on its chord
+        // from q, squared, passes the k-th key's squared chord by more
+        // than the rounding of either key.
+        let beyond = |r: f32, out: &Nearest| {
+            let lo = f64::from(r) - d;
+            out.len == k && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * out.keys[k - 1]).max(0.0) + 1e3 * room
+        };
+        // The list rarely proves the set when q is not close to p (an
+        // attempt that fails costs a scan of the whole list).
+        if d > LIST_REACH * f64::from(self.lists.chord[p as usize * len + len - 1]) {
+            return false;
+        }
+        *out = Nearest::new();
+        if self.in_box(p, wc) {
+            offer(out, k, -q.dot(self.samples[p as usize]).abs(), p, None);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && k <= 16 && self.som.lattice().chebyshev(win, self.owner[p as usize] as usize) + self.lists.span[p as usize] <= self.params.reach {
+            // SAFETY: AVX-512F was detected (`simd`).
+            return unsafe { self.list_scan16_avx512(q, qq, d, room, p, out) };
+        }
+        let base = p as usize * len;
+        let (idx, rad) = (&self.lists.index[base..base + len], &self.lists.chord[base..base + len]);
+        for (&j, &r) in idx.iter().zip(rad) {
+            if beyond(r, out) {
+                return true;
+            }
+            if self.in_box(j, wc) {
+                offer(out, k, -q.dot(self.samples[j as usize]).abs(), j, None);
+            }
+        }
+        // Every sample past the list is at least its last chord away; a
+        // list of all the other samples is complete whatever the bound.
+        len + 1 == self.samples.len() || beyond(rad[len - 1], out)
+    }
+
+    /// The list part of [`Self::nearest_by_list`] with AVX-512, when every
+    /// sample of `p`'s list is a candidate: blocks of 8 (gathered from the
+    /// samples, the keys computed as in the box scan) merged into the
+    /// running 16 nearest held in registers, as in `scan_run16_avx512`;
+    /// the bound is tested at the start of each block (a block read past it
+    /// only offers samples that cannot enter).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, room: f64, p: u32, out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let k = self.params.k.min(K_MAX);
+        debug_assert!((1..=16).contains(&k));
+        let len = self.lists.len;
+        let base = p as usize * len;
+        let idx = &self.lists.index[base..base + len];
+        let rad = &self.lists.chord[base..base + len];
+        let sp = self.samples.as_ptr().cast::<f64>();
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let kp = out.keys.as_mut_ptr();
+        let ip = out.index.as_mut_ptr();
+        let mut lo = _mm512_loadu_pd(kp);
+        let mut hi = _mm512_loadu_pd(kp.add(8));
+        let mut ilo = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.cast()));
+        let mut ihi = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8).cast()));
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let none = _mm512_set1_epi64(i64::from(u32::MAX));
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let four = _mm256_set1_epi32(4);
+        let beyond = |r: f32, worst: f64| {
+            let lo = f64::from(r) - d;
+            worst.is_finite() && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * worst).max(0.0) + 1e3 * room
+        };
+        let mut done = false;
+        let mut t = 0;
+        while t < len {
+            let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
+            if beyond(rad[t], _mm_cvtsd_f64(_mm512_castpd512_pd128(worst))) {
+                done = true;
+                break;
+            }
+            let lanes: u8 = if len - t >= 8 { 0xFF } else { (1u8 << (len - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= len.
+            let ij = _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(u16::from(lanes), idx.as_ptr().add(t).cast()));
+            let at = _mm256_mullo_epi32(ij, four);
+            let zero = _mm512_setzero_pd();
+            // SAFETY: indices are below the sample count (rows of 4 f64).
+            let g = |c: usize| _mm512_mask_i32gather_pd::<8>(zero, lanes, at, sp.add(c));
+            let dd = _mm512_add_pd(
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, g(0)), _mm512_mul_pd(qy, g(1))), _mm512_mul_pd(qz, g(2))),
+                _mm512_mul_pd(qw, g(3)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(dd), sign));
+            let m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            if m != 0 {
+                let iv = _mm512_cvtepu32_epi64(ij);
+                let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
+                (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+            }
+            t += 8;
+        }
+        let live: u16 = ((1u32 << k) - 1) as u16;
+        let dead = !live;
+        let lo = _mm512_mask_blend_pd(dead as u8, lo, inf);
+        let hi = _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf);
+        let ilo = _mm512_mask_blend_epi64(dead as u8, ilo, none);
+        let ihi = _mm512_mask_blend_epi64((dead >> 8) as u8, ihi, none);
+        _mm512_storeu_pd(kp, lo);
+        _mm512_storeu_pd(kp.add(8), hi);
+        _mm256_storeu_si256(ip.cast(), _mm512_cvtepi64_epi32(ilo));
+        _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
+        let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
+        out.len = real.count_ones() as usize;
+        done || len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1]))
     }
 
     fn reach_radii(&mut self) -> Vec<f64> {
@@ -961,11 +1342,6 @@ impl LearnedConstraint {
         let none = _mm512_set1_epi64(i64::from(u32::MAX));
         let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
         let skipv = skip.map(|j| _mm512_set1_epi64(i64::from(j)));
-        // Partners at lane distance 1, 2 and 4, and the reversal.
-        let p1 = _mm512_set_epi64(6, 7, 4, 5, 2, 3, 0, 1);
-        let p2 = _mm512_set_epi64(5, 4, 7, 6, 1, 0, 3, 2);
-        let p4 = _mm512_set_epi64(3, 2, 1, 0, 7, 6, 5, 4);
-        let rev = _mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7);
         let mut t = o;
         while t < end {
             let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
@@ -993,28 +1369,7 @@ impl LearnedConstraint {
                 }
                 if m != 0 {
                     let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
-                    // Sort the 8: bitonic network, ascending.
-                    let (kv, iv) = exchange(kv, iv, p1, wants_max(2, 1));
-                    let (kv, iv) = exchange(kv, iv, p2, wants_max(4, 2));
-                    let (kv, iv) = exchange(kv, iv, p1, wants_max(4, 1));
-                    let (kv, iv) = exchange(kv, iv, p4, wants_max(8, 4));
-                    let (kv, iv) = exchange(kv, iv, p2, wants_max(8, 2));
-                    let (kv, iv) = exchange(kv, iv, p1, wants_max(8, 1));
-                    // The smallest 16 of the 24: the high half against the
-                    // new ones reversed (a bitonic sequence of 16), then a
-                    // bitonic merge.
-                    let (rk, ri) = (_mm512_permutexvar_pd(rev, kv), _mm512_permutexvar_epi64(rev, iv));
-                    let take = lex_lt(rk, ri, hi, ihi);
-                    let (hk, hx) = (_mm512_mask_blend_pd(take, hi, rk), _mm512_mask_blend_epi64(take, ihi, ri));
-                    let keep = lex_lt(lo, ilo, hk, hx);
-                    let (l, li) = (_mm512_mask_blend_pd(keep, hk, lo), _mm512_mask_blend_epi64(keep, hx, ilo));
-                    let (h, hix) = (_mm512_mask_blend_pd(keep, lo, hk), _mm512_mask_blend_epi64(keep, ilo, hx));
-                    let (l, li) = exchange(l, li, p4, 0xF0);
-                    let (h, hix) = exchange(h, hix, p4, 0xF0);
-                    let (l, li) = exchange(l, li, p2, 0xCC);
-                    let (h, hix) = exchange(h, hix, p2, 0xCC);
-                    (lo, ilo) = exchange(l, li, p1, 0xAA);
-                    (hi, ihi) = exchange(h, hix, p1, 0xAA);
+                    (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
                 }
             }
             t += 8;
@@ -1045,15 +1400,22 @@ impl LearnedConstraint {
     /// [`Self::nearest`] with the winner of `q` known.
     fn nearest_from(&self, q: Quat, win: usize, skip: Option<u32>) -> Nearest {
         let mut out = Nearest::new();
+        self.nearest_into(q, win, skip, &mut out);
+        out
+    }
+
+    /// [`Self::nearest_from`] into `out` (reset first).
+    fn nearest_into(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        *out = Nearest::new();
         #[cfg(target_arch = "x86_64")]
         if self.simd {
             // SAFETY: AVX-512F was detected (`simd`).
-            unsafe { self.scan_box_avx512(q, win, skip, &mut out) };
-            return out;
+            unsafe { self.scan_box_avx512(q, win, skip, out) };
+            return;
         }
         let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
-        self.visit_box(win, &mut out, |out, base, c_lo, c_hi| {
+        self.visit_box(win, out, |out, base, c_lo, c_hi| {
             let first = base + c_lo;
             let mut m = self.scan_mask(q, qq, first, c_hi - c_lo + 1, k, out);
             while m != 0 {
@@ -1064,7 +1426,6 @@ impl LearnedConstraint {
                 m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
             }
         });
-        out
     }
 
     /// [`Self::nearest_from`] with AVX-512 throughout, so that the node
@@ -1210,12 +1571,16 @@ impl LearnedConstraint {
         if cuts.reject_chord.is_some_and(|c| self.chord_floor(q, &win) > c) {
             return Test::Invalid { win: win.index as usize, near: None, offset: None };
         }
-        if let Some(j) = self.nearest_own(q, win.index as usize) {
+        let own = self.nearest_own(q, win.index as usize);
+        if let Some(j) = own {
             if cuts.accept.admits(q, self.samples[j as usize]) {
                 return Test::Valid;
             }
         }
-        let near = self.nearest_from(q, win.index as usize, None);
+        let mut near = Nearest::new();
+        if !own.is_some_and(|j| self.nearest_by_list(q, win.index as usize, j, &mut near)) {
+            self.nearest_into(q, win.index as usize, None, &mut near);
+        }
         if near.len == 0 {
             return Test::Invalid { win: win.index as usize, near: Some(near), offset: None };
         }
@@ -1316,11 +1681,18 @@ impl LearnedConstraint {
                         break;
                     }
                     let win = self.som.winner(y, SignMode::Nearest).index as usize;
-                    if self.nearest_own(y, win).is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
+                    let own = self.nearest_own(y, win);
+                    if own.is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
                         reached = true;
                         break;
                     }
-                    prev = self.nearest_from(y, win, None);
+                    // The neighbour search from the sample nearest y of
+                    // the previous neighbours and the winner's own.
+                    let dot = |j: u32| y.dot(self.samples[j as usize]).abs();
+                    let pivot = prev.index[..prev.len].iter().chain(own.as_ref()).copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
+                    if !pivot.is_some_and(|j| self.nearest_by_list(y, win, j, &mut prev)) {
+                        self.nearest_into(y, win, None, &mut prev);
+                    }
                     self.hull_offset_of(y, &prev)
                 }
             };
@@ -1534,6 +1906,82 @@ mod tests {
         all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         all.truncate(c.params.k);
         all.into_iter().map(|(k, j)| (k.to_bits(), j)).collect()
+    }
+
+    #[test]
+    fn lists_hold_each_samples_nearest_with_chords_rounded_down() {
+        let mut data = cone_data(700, 1.1);
+        data.extend_from_within(0..50);
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(8, 8));
+        let len = c.lists.len;
+        assert_eq!(len, LIST_LEN);
+        for i in 0..data.len() {
+            let (idx, rad) = (&c.lists.index[i * len..(i + 1) * len], &c.lists.chord[i * len..(i + 1) * len]);
+            // The plain definition: every other sample by (key, index).
+            let mut all: Vec<(f64, u32)> =
+                (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
+            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let want: Vec<u32> = all[..len].iter().map(|p| p.1).collect();
+            assert_eq!(idx, &want[..], "sample {i}");
+            // The portable construction agrees.
+            assert_eq!(c.list_of_plain(i, len), (idx.to_vec(), rad.to_vec()));
+            // Chords are lower bounds, ascending; the rest lie beyond the last.
+            for (t, &j) in idx.iter().enumerate() {
+                let x = data[j as usize];
+                let exact = sign_free_dist2(data[i], x).sqrt();
+                assert!(f64::from(rad[t]) <= exact && exact - f64::from(rad[t]) < 1e-6, "sample {i} entry {t}");
+                assert!(t == 0 || rad[t - 1] <= rad[t]);
+            }
+            let beyond = all[len..].iter().map(|p| sign_free_dist2(data[i], data[p.1 as usize]).sqrt());
+            assert!(beyond.fold(f64::INFINITY, f64::min) >= f64::from(rad[len - 1]));
+        }
+    }
+
+    #[test]
+    fn list_search_matches_the_box_scan_or_declines() {
+        // Duplicated samples (ties), 2-D and 3-D lattices, k on both sides
+        // of the register version, reaches that keep lists inside the box
+        // and that do not (the per-sample candidate test), queries near a
+        // sample (either sign) with that sample and others as the pivot.
+        let mut data = cone_data(1500, 1.1);
+        data.extend_from_within(0..200);
+        let mut proved = 0;
+        let mut tried = 0;
+        for (lattice, ks) in [(Lattice::grid(12, 12), [1usize, 5, 16, 17, 40]), (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 32])] {
+            for (t, k) in ks.into_iter().enumerate() {
+                let reach = [1, 2, 4, 3, 4][t];
+                let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
+                assert_eq!(c.lists.len, LIST_LEN);
+                let mut portable = c.clone();
+                portable.simd = false;
+                let noise = random_quats(400, 11 + k as u64);
+                for (i, z) in noise.iter().enumerate() {
+                    let p = (i * 13 % data.len()) as u32;
+                    // q: sample p turned by up to about 3 h, either sign.
+                    let e = [0.1, 0.5, 1.0, 3.0][i % 4] * c.h();
+                    let turn = exp_at(Quat::IDENTITY, z.vector().scale(e / z.vector().norm().max(1e-12)));
+                    let q = data[p as usize] * turn;
+                    let q = if i % 5 == 0 { -q } else { q };
+                    let win = c.som.winner(q, SignMode::Nearest).index as usize;
+                    let want = nearest_reference(&c, q, None);
+                    for pivot in [p, (p + 1) % data.len() as u32] {
+                        for c in [&c, &portable] {
+                            tried += 1;
+                            let mut got = Nearest::new();
+                            if c.nearest_by_list(q, win, pivot, &mut got) {
+                                proved += 1;
+                                let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                                assert_eq!(got, want, "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {}", c.simd);
+                            }
+                        }
+                    }
+                }
+                // A good share proved in every set-up (queries within h / 2
+                // of the pivot, mostly), so each path is exercised.
+                assert!(proved * 10 > tried, "k {k} reach {reach}: {proved} of {tried}");
+                (proved, tried) = (0, 0);
+            }
+        }
     }
 
     #[test]

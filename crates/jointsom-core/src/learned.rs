@@ -246,6 +246,9 @@ pub struct LearnedConstraint {
     /// The validity test's shortcut thresholds for the current margin
     /// (see [`Shortcuts`]).
     cuts: Shortcuts,
+    /// Balls over 2 x 2 (x 2) blocks of nodes, so that the box scan skips
+    /// whole blocks (see [`Tiles`]).
+    tiles: Tiles,
     /// Each sample's nearest other samples, for the neighbour search from
     /// a sample near the query (see [`Self::nearest_by_list`]).
     lists: SampleLists,
@@ -269,6 +272,14 @@ struct SampleLists {
     /// span` of a winner, the whole list is of that winner's candidates.
     span: Vec<usize>,
 }
+
+/// Smallest reach at which the box scan goes through the [`Tiles`] (on 3-D
+/// lattices: there a reach box has up to 81 rows of nodes, and the blocks
+/// save most of the node tests; on the benchmark's CMU arm model, 10 x 10 x
+/// 9 nodes at reach 4, a correction took 942 -> 765 ns. On a 30 x 30 map,
+/// whose box has 9 rows, blocks were 2% slower than rows, so 2-D maps scan
+/// rows).
+const TILE_REACH: usize = 2;
 
 /// Most samples for which [`SampleLists`] are built (by brute force, in
 /// O(n^2): about 40 ms at 5,000 samples and 300 ms at 20,000 on the
@@ -347,6 +358,19 @@ struct NodeBounds {
     norm2: Vec<f64>,
     radius: Vec<f64>,
     prune: bool,
+}
+
+/// Balls (as columns, like [`NodeBounds`]) over the nodes of each 2 x 2 x 2
+/// block of the lattice (2 x 2 on a 2-D one; smaller at odd edges), in
+/// block-lattice order, each covering its nodes' balls: for a sample `x`
+/// of a member node, `min(|C -+ x|) <= R`. The box scan tests a layer of
+/// blocks at once and looks at the nodes of the blocks that pass.
+#[derive(Clone, Debug, Default)]
+struct Tiles {
+    rows: usize,
+    cols: usize,
+    layers: usize,
+    balls: NodeBounds,
 }
 
 /// Samples grouped by their node, as four columns plus original indices.
@@ -592,6 +616,7 @@ impl LearnedConstraint {
             cuts: Shortcuts::default(),
             lists: SampleLists::default(),
             coord: Vec::new(),
+            tiles: Tiles::default(),
         };
         let l = c.som.lattice();
         if l.rows <= 1024 && l.cols <= 1024 && l.layers <= 1024 {
@@ -606,6 +631,7 @@ impl LearnedConstraint {
         }
         c.reach_radius = c.reach_radii();
         c.winner_ball = c.winner_balls();
+        c.tiles = c.tile_balls();
         c.lists = c.sample_lists();
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
@@ -1021,6 +1047,56 @@ impl LearnedConstraint {
         done || len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1]))
     }
 
+    /// [`Tiles`] from the node balls: each block's centre is the
+    /// (sign-aligned, normalised) mean of its nodes' centres, its radius the
+    /// largest `min(|C -+ c|) + r` over them (rounded up); empty nodes
+    /// (radius 0, no samples) are left out.
+    fn tile_balls(&self) -> Tiles {
+        let l = self.som.lattice();
+        let nb = &self.nodes;
+        let (tr, tc, tl) = (l.rows.div_ceil(2), l.cols.div_ceil(2), l.layers.div_ceil(2));
+        let mut t = Tiles { rows: tr, cols: tc, layers: tl, ..Tiles::default() };
+        for li in 0..tl {
+            for ri in 0..tr {
+                for ci in 0..tc {
+                    let members: Vec<usize> = (2 * li..(2 * li + 2).min(l.layers))
+                        .flat_map(|a| (2 * ri..(2 * ri + 2).min(l.rows)).flat_map(move |b| (2 * ci..(2 * ci + 2).min(l.cols)).map(move |c| (a * l.rows + b) * l.cols + c)))
+                        .filter(|&u| self.by_node.start[u + 1] > self.by_node.start[u])
+                        .collect();
+                    let at = |u: usize| [nb.x[u], nb.y[u], nb.z[u], nb.w[u]];
+                    let (centre, radius) = if let Some(&u0) = members.first() {
+                        let first = at(u0);
+                        let mut sum = [0.0f64; 4];
+                        for &u in &members {
+                            let c = at(u);
+                            let sg = if (0..4).map(|i| c[i] * first[i]).sum::<f64>() < 0.0 { -1.0 } else { 1.0 };
+                            (0..4).for_each(|i| sum[i] += sg * c[i]);
+                        }
+                        let norm = sum.iter().map(|v| v * v).sum::<f64>().sqrt();
+                        let centre = if norm > 0.0 { sum.map(|v| v / norm) } else { first };
+                        let cq = Quat::from_xyzw(centre[0], centre[1], centre[2], centre[3]);
+                        let r = members
+                            .iter()
+                            .map(|&u| sign_free_dist2(cq, Quat::from_xyzw(nb.x[u], nb.y[u], nb.z[u], nb.w[u])).sqrt() + nb.radius[u])
+                            .fold(0.0f64, f64::max);
+                        (centre, r * (1.0 + 1e-12) + 1e-12)
+                    } else {
+                        // No samples: a NaN radius fails every test.
+                        ([0.0; 4], f64::NAN)
+                    };
+                    let b = &mut t.balls;
+                    b.x.push(centre[0]);
+                    b.y.push(centre[1]);
+                    b.z.push(centre[2]);
+                    b.w.push(centre[3]);
+                    b.norm2.push(centre.iter().map(|v| v * v).sum());
+                    b.radius.push(radius);
+                }
+            }
+        }
+        t
+    }
+
     fn reach_radii(&mut self) -> Vec<f64> {
         let own: Vec<f64> = (0..self.som.len())
             .map(|i| {
@@ -1235,8 +1311,21 @@ impl LearnedConstraint {
     #[target_feature(enable = "avx512f")]
     #[inline]
     unsafe fn scan_mask_avx512(&self, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
+        ball_mask_avx512(&self.nodes, q, qq, first, count, t)
+    }
+}
+
+/// Which of the balls `first..first + count` (at most 64) of `nb` come
+/// within chord `t` of `q`, as bits (see `scan_mask`).
+///
+/// # Safety
+/// AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn ball_mask_avx512(nb: &NodeBounds, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
+    {
         use std::arch::x86_64::*;
-        let nb = &self.nodes;
         assert!(first + count <= nb.x.len());
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let (qqv, tv) = (_mm512_set1_pd(qq), _mm512_set1_pd(t));
@@ -1260,7 +1349,9 @@ impl LearnedConstraint {
         }
         m
     }
+}
 
+impl LearnedConstraint {
     /// Offers samples `o..end` (by node) to the running `k` nearest.
     fn scan_run(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
         let b = &self.by_node;
@@ -1437,6 +1528,9 @@ impl LearnedConstraint {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn scan_box_avx512(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        if self.nodes.prune && self.params.reach >= TILE_REACH && self.tiles.layers > 1 {
+            return self.scan_box_tiled_avx512(q, win, skip, out);
+        }
         let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
         let prune = self.nodes.prune;
@@ -1470,6 +1564,106 @@ impl LearnedConstraint {
                 m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
             }
         });
+    }
+
+    /// [`Self::scan_box_avx512`] through the [`Tiles`]: the winner's
+    /// immediate neighbourhood first (rows, no pruning needed), then each
+    /// layer of blocks overlapping the reach box is tested at once against
+    /// the running `k`-th chord, and only the nodes of the blocks that pass
+    /// (within the box, outside the neighbourhood already seen) are tested
+    /// and scanned. A block's ball covers its nodes' balls, so the set
+    /// found is the same.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_box_tiled_avx512(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        let k = self.params.k.min(K_MAX);
+        let qq = q.norm_squared();
+        let l = self.som.lattice();
+        let (r0, c0, l0) = l.coords(win);
+        let reach = self.params.reach;
+        let span = |c: usize, r: usize, n: usize| (c.saturating_sub(r), (c + r).min(n - 1));
+        let scan = |out: &mut Nearest, o: usize, end: usize| {
+            // SAFETY: AVX-512F (this function's).
+            unsafe {
+                if k <= 16 {
+                    self.scan_run16_avx512(q, o, end, k, skip, out);
+                } else {
+                    self.scan_run_avx512(q, o, end, k, skip, out);
+                }
+            }
+        };
+        let (ia, ib) = span(c0, 1, l.cols);
+        let (ra, rb) = span(r0, 1, l.rows);
+        let (la, lb) = span(l0, 1, l.layers);
+        for li in la..=lb {
+            for ri in ra..=rb {
+                let base = (li * l.rows + ri) * l.cols;
+                scan(out, self.by_node.start[base + ia], self.by_node.start[base + ib + 1]);
+            }
+        }
+        let t = &self.tiles;
+        let (bra, brb) = span(r0, reach, l.rows);
+        let (bca, bcb) = span(c0, reach, l.cols);
+        let (bla, blb) = span(l0, reach, l.layers);
+        let mut cache = (f64::NAN, f64::INFINITY);
+        let mut radius = |out: &Nearest| {
+            let key = out.worst(k);
+            if key.to_bits() != cache.0.to_bits() {
+                cache = (key, mask_radius(qq, key));
+            }
+            cache.1
+        };
+        let nb = &self.nodes;
+        for tl in bla / 2..=blb / 2 {
+            let first = (tl * t.rows + bra / 2) * t.cols + bca / 2;
+            let last = (tl * t.rows + brb / 2) * t.cols + bcb / 2;
+            let mut chunk = first;
+            while chunk <= last {
+                let count = (last + 1 - chunk).min(64);
+                let tr = radius(out);
+                // SAFETY: AVX-512F (this function's); chunk + count <= tiles.
+                let mut m = if tr.is_finite() { unsafe { ball_mask_avx512(&t.balls, q, qq, chunk, count, tr) } } else if count == 64 { u64::MAX } else { (1u64 << count) - 1 };
+                while m != 0 {
+                    let tile = chunk + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let (tc, trow) = (tile % t.cols, tile / t.cols % t.rows);
+                    // The flat run of blocks includes columns outside the box.
+                    if tc < bca / 2 || tc > bcb / 2 || trow < bra / 2 || trow > brb / 2 {
+                        continue;
+                    }
+                    for li in (2 * tl).max(bla)..=(2 * tl + 1).min(blb) {
+                        for ri in (2 * trow).max(bra)..=(2 * trow + 1).min(brb) {
+                            let inner_row = (la..=lb).contains(&li) && (ra..=rb).contains(&ri);
+                            for ci in (2 * tc).max(bca)..=(2 * tc + 1).min(bcb) {
+                                if inner_row && (ia..=ib).contains(&ci) {
+                                    continue;
+                                }
+                                let u = (li * l.rows + ri) * l.cols + ci;
+                                let (o, end) = (self.by_node.start[u], self.by_node.start[u + 1]);
+                                if o == end {
+                                    continue;
+                                }
+                                let tr = radius(out);
+                                if tr.is_finite() {
+                                    // The node test of `scan_mask`.
+                                    let dot = q.x * nb.x[u] + q.y * nb.y[u] + q.z * nb.z[u] + q.w * nb.w[u];
+                                    let d2 = nb.norm2[u] + qq - 2.0 * dot.abs();
+                                    let lim = nb.radius[u] + tr;
+                                    if d2 > lim * lim * (1.0 + 1e-12) + 1e-12 {
+                                        continue;
+                                    }
+                                }
+                                scan(out, o, end);
+                            }
+                        }
+                    }
+                }
+                chunk += count;
+            }
+        }
     }
 
     /// The rows of nodes the neighbour scan visits, as `visit(out, base,
@@ -1992,9 +2186,16 @@ mod tests {
         // a skipped sample.
         let mut data = cone_data(1500, 1.1);
         data.extend_from_within(0..200);
-        for (lattice, ks) in [(Lattice::grid(12, 12), [1usize, 5, 16, 17, 40]), (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 64])] {
+        // Odd lattice sides leave partial blocks of nodes (the 3-D box scan
+        // goes through them); reaches 2 and 3 clip boxes differently.
+        for (lattice, ks, reach) in [
+            (Lattice::grid(12, 12), [1usize, 5, 16, 17, 40], 4),
+            (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 64], 4),
+            (Lattice::cube(5, 3, 7), [1, 7, 16, 20, 33], 2),
+            (Lattice::cube(4, 7, 3), [2, 9, 16, 18, 30], 3),
+        ] {
             for k in ks {
-                let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, lattice);
+                let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
                 assert!(c.nodes.prune);
                 let mut queries = random_quats(300, 7 + k as u64);
                 queries.extend(data.iter().step_by(37).copied());

@@ -217,6 +217,9 @@ pub struct LearnedConstraint {
     /// smallest sign-free distance from `o`'s weight to a node beyond
     /// `reach` on the lattice, rounded down (`+inf` when there is none).
     winner_ball: Vec<f64>,
+    /// The same for lattice radius 1: within `winner_ball1[o]` of `o`'s
+    /// weight, the winner is `o` or one of its immediate neighbours.
+    winner_ball1: Vec<f64>,
     params: LearnedParams,
     /// Median nearest-neighbour angle of the samples (radians).
     h: f64,
@@ -267,9 +270,11 @@ struct SampleLists {
     len: usize,
     index: Vec<u32>,
     chord: Vec<f32>,
-    /// Per sample, the largest lattice (Chebyshev) distance from its node
-    /// to the nodes of its list's samples: when its node is within `reach -
-    /// span` of a winner, the whole list is of that winner's candidates.
+    /// Per sample and block of 8 entries (`len.div_ceil(8)` each), the
+    /// largest lattice (Chebyshev) distance from its node to the nodes of
+    /// its list's samples up to the end of that block: when its node is
+    /// within `reach - span` of a winner, that much of the list is of the
+    /// winner's candidates.
     span: Vec<usize>,
 }
 
@@ -605,6 +610,7 @@ impl LearnedConstraint {
             #[cfg(not(target_arch = "x86_64"))]
             simd: false,
             winner_ball: Vec::new(),
+            winner_ball1: Vec::new(),
             params,
             h: 0.0,
             boundary: Vec::new(),
@@ -630,7 +636,7 @@ impl LearnedConstraint {
                 .collect();
         }
         c.reach_radius = c.reach_radii();
-        c.winner_ball = c.winner_balls();
+        (c.winner_ball, c.winner_ball1) = c.winner_balls();
         c.tiles = c.tile_balls();
         c.lists = c.sample_lists();
         // h: median angle from each sample to its nearest other sample;
@@ -726,12 +732,12 @@ impl LearnedConstraint {
     /// over its lattice box of `reach`.
     /// [`LearnedConstraint::winner_ball`] for every node: O(nodes^2), in
     /// parallel; 0 (the certificate off) above [`WINNER_BALL_NODES`].
-    fn winner_balls(&self) -> Vec<f64> {
+    fn winner_balls(&self) -> (Vec<f64>, Vec<f64>) {
         use rayon::prelude::*;
         let l = self.som.lattice();
         let w = self.som.prototypes();
         if w.len() > WINNER_BALL_NODES {
-            return vec![0.0; w.len()];
+            return (vec![0.0; w.len()], vec![0.0; w.len()]);
         }
         let at: Vec<(usize, usize, usize)> = (0..w.len()).map(|i| l.coords(i)).collect();
         let reach = self.params.reach;
@@ -743,16 +749,17 @@ impl LearnedConstraint {
                     let wo = w[o];
                     // Branch-free (it vectorizes): nodes within reach count
                     // as infinitely far.
-                    let m2 = w.iter().zip(&at).fold(f64::INFINITY, |m2, (wu, &(ru, cu, yu))| {
-                        let near = r.abs_diff(ru).max(c.abs_diff(cu)).max(y.abs_diff(yu)) <= reach;
+                    let (m2, m1) = w.iter().zip(&at).fold((f64::INFINITY, f64::INFINITY), |(m2, m1), (wu, &(ru, cu, yu))| {
+                        let cheb = r.abs_diff(ru).max(c.abs_diff(cu)).max(y.abs_diff(yu));
                         let d = sign_free_dist2(*wu, wo);
-                        m2.min(if near { f64::INFINITY } else { d })
+                        (m2.min(if cheb <= reach { f64::INFINITY } else { d }), m1.min(if cheb <= 1 { f64::INFINITY } else { d }))
                     });
                     // Half the distance, less room for the rounding of the
                     // query-side distances (about 1e-16 at unit scale).
-                    (0.5 * m2.sqrt() * (1.0 - 1e-9) - 1e-12).max(0.0)
+                    let ball = |m: f64| (0.5 * m.sqrt() * (1.0 - 1e-9) - 1e-12).max(0.0);
+                    (ball(m2), ball(m1))
                 })
-                .collect()
+                .unzip()
         })
     }
 
@@ -787,11 +794,15 @@ impl LearnedConstraint {
                 })
                 .collect()
         });
-        let mut out = SampleLists { len, index: Vec::with_capacity(n * len), chord: Vec::with_capacity(n * len), span: Vec::with_capacity(n) };
+        let mut out = SampleLists { len, index: Vec::with_capacity(n * len), chord: Vec::with_capacity(n * len), span: Vec::new() };
         let l = self.som.lattice();
         for (p, (i, c)) in rows.into_iter().enumerate() {
             let o = self.owner[p] as usize;
-            out.span.push(i.iter().map(|&j| l.chebyshev(o, self.owner[j as usize] as usize)).max().unwrap_or(0));
+            let mut m = 0;
+            for block in i.chunks(8) {
+                m = block.iter().map(|&j| l.chebyshev(o, self.owner[j as usize] as usize)).fold(m, usize::max);
+                out.span.push(m);
+            }
             out.index.extend(i);
             out.chord.extend(c);
         }
@@ -914,19 +925,22 @@ impl LearnedConstraint {
     /// inequality for the sign-free chord), so the list, ascending by that
     /// chord, is read only until its chords pass `d + T`; the samples it
     /// offers are those of the candidates (the winner's reach box), so the
-    /// set and order are those of the box scan. `None` when the list ends
-    /// before that proof (then the caller scans the box).
-    fn nearest_by_list(&self, q: Quat, win: usize, p: u32, out: &mut Nearest) -> bool {
+    /// set and order are those of the box scan. `false` when the list ends
+    /// before that proof (then the caller scans the box). `win: None`
+    /// stands for a winner not searched but known to have every sample of
+    /// `p`'s list among its candidates (see `correct`).
+    fn nearest_by_list(&self, q: Quat, win: Option<usize>, p: u32, out: &mut Nearest) -> bool {
         let len = self.lists.len;
         if len == 0 || self.coord.is_empty() {
             return false;
         }
         let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
-        let wc = {
+        let wc = win.map(|win| {
             let (r, c, y) = self.som.lattice().coords(win);
             (r | c << 10 | y << 20) as u32
-        };
+        });
+        let in_box = |j: u32| wc.is_none_or(|wc| self.in_box(j, wc));
         // Squared chords from keys: `|q -+ x|^2 = |q|^2 + 1 - 2 |q.x|`
         // for unit x, computed to about 1e-15 (unit scale); `d` is rounded
         // up by more than that, the lists' chords down.
@@ -945,21 +959,36 @@ impl LearnedConstraint {
             return false;
         }
         *out = Nearest::new();
-        if self.in_box(p, wc) {
+        if in_box(p) {
             offer(out, k, -q.dot(self.samples[p as usize]).abs(), p, None);
         }
+        // How far (lattice) from p's node the list may reach and still be
+        // of the candidates: `None` when p's node is outside the box.
+        let reach = self.params.reach;
+        let allowed = match win {
+            None => reach.checked_sub(1),
+            Some(win) => reach.checked_sub(self.som.lattice().chebyshev(win, self.owner[p as usize] as usize)),
+        };
+        let nb = len.div_ceil(8);
+        let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
         #[cfg(target_arch = "x86_64")]
-        if self.simd && k <= 16 && self.som.lattice().chebyshev(win, self.owner[p as usize] as usize) + self.lists.span[p as usize] <= self.params.reach {
-            // SAFETY: AVX-512F was detected (`simd`).
-            return unsafe { self.list_scan16_avx512(q, qq, d, room, p, out) };
+        if self.simd && k <= 16 {
+            if let Some(a) = allowed.filter(|&a| spans[0] <= a) {
+                // SAFETY: AVX-512F was detected (`simd`).
+                return unsafe { self.list_scan16_avx512(q, qq, d, room, p, a, out) };
+            }
         }
         let base = p as usize * len;
         let (idx, rad) = (&self.lists.index[base..base + len], &self.lists.chord[base..base + len]);
-        for (&j, &r) in idx.iter().zip(rad) {
+        for (t, (&j, &r)) in idx.iter().zip(rad).enumerate() {
             if beyond(r, out) {
                 return true;
             }
-            if self.in_box(j, wc) {
+            if win.is_none() && allowed.is_none_or(|a| spans[t / 8] > a) {
+                // Not provably a candidate without the winner.
+                return false;
+            }
+            if in_box(j) {
                 offer(out, k, -q.dot(self.samples[j as usize]).abs(), j, None);
             }
         }
@@ -979,7 +1008,7 @@ impl LearnedConstraint {
     /// AVX-512F.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, room: f64, p: u32, out: &mut Nearest) -> bool {
+    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, room: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
         use std::arch::x86_64::*;
         let k = self.params.k.min(K_MAX);
         debug_assert!((1..=16).contains(&k));
@@ -987,6 +1016,8 @@ impl LearnedConstraint {
         let base = p as usize * len;
         let idx = &self.lists.index[base..base + len];
         let rad = &self.lists.chord[base..base + len];
+        let nb = len.div_ceil(8);
+        let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
         let sp = self.samples.as_ptr().cast::<f64>();
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
@@ -1004,12 +1035,17 @@ impl LearnedConstraint {
             let lo = f64::from(r) - d;
             worst.is_finite() && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * worst).max(0.0) + 1e3 * room
         };
-        let mut done = false;
+        let (mut done, mut partial) = (false, false);
         let mut t = 0;
         while t < len {
             let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
             if beyond(rad[t], _mm_cvtsd_f64(_mm512_castpd512_pd128(worst))) {
                 done = true;
+                break;
+            }
+            if spans[t / 8] > allowed {
+                // This block may hold samples that are not candidates.
+                partial = true;
                 break;
             }
             let lanes: u8 = if len - t >= 8 { 0xFF } else { (1u8 << (len - t)) - 1 };
@@ -1044,7 +1080,7 @@ impl LearnedConstraint {
         _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
         let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
         out.len = real.count_ones() as usize;
-        done || len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1]))
+        done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
     }
 
     /// [`Tiles`] from the node balls: each block's centre is the
@@ -1772,7 +1808,7 @@ impl LearnedConstraint {
             }
         }
         let mut near = Nearest::new();
-        if !own.is_some_and(|j| self.nearest_by_list(q, win.index as usize, j, &mut near)) {
+        if !own.is_some_and(|j| self.nearest_by_list(q, Some(win.index as usize), j, &mut near)) {
             self.nearest_into(q, win.index as usize, None, &mut near);
         }
         if near.len == 0 {
@@ -1874,18 +1910,31 @@ impl LearnedConstraint {
                         reached = true;
                         break;
                     }
-                    let win = self.som.winner(y, SignMode::Nearest).index as usize;
-                    let own = self.nearest_own(y, win);
-                    if own.is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
-                        reached = true;
-                        break;
-                    }
                     // The neighbour search from the sample nearest y of
-                    // the previous neighbours and the winner's own.
+                    // the previous neighbours: without a winner search when
+                    // y is close enough to that sample's node for the
+                    // winner to be the node or a neighbour, and the list
+                    // reaches at most `reach - 1` nodes further (so that
+                    // all of it is of the winner's candidates).
                     let dot = |j: u32| y.dot(self.samples[j as usize]).abs();
-                    let pivot = prev.index[..prev.len].iter().chain(own.as_ref()).copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
-                    if !pivot.is_some_and(|j| self.nearest_by_list(y, win, j, &mut prev)) {
-                        self.nearest_into(y, win, None, &mut prev);
+                    let near_prev = prev.index[..prev.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
+                    let certified = near_prev.filter(|&p| {
+                        let o = self.owner[p as usize] as usize;
+                        self.lists.len > 0
+                            && self.lists.span[p as usize * self.lists.len.div_ceil(8)] < self.params.reach
+                            && sign_free_dist2(y, self.som.prototype(o)).sqrt() < self.winner_ball1[o]
+                    });
+                    if !certified.is_some_and(|p| self.nearest_by_list(y, None, p, &mut prev)) {
+                        let win = self.som.winner(y, SignMode::Nearest).index as usize;
+                        let own = self.nearest_own(y, win);
+                        if own.is_some_and(|j| self.cuts.accept.admits(y, self.samples[j as usize])) {
+                            reached = true;
+                            break;
+                        }
+                        let pivot = near_prev.into_iter().chain(own).max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
+                        if !pivot.is_some_and(|j| self.nearest_by_list(y, Some(win), j, &mut prev)) {
+                            self.nearest_into(y, win, None, &mut prev);
+                        }
                     }
                     self.hull_offset_of(y, &prev)
                 }
@@ -2143,7 +2192,7 @@ mod tests {
         let mut tried = 0;
         for (lattice, ks) in [(Lattice::grid(12, 12), [1usize, 5, 16, 17, 40]), (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 32])] {
             for (t, k) in ks.into_iter().enumerate() {
-                let reach = [1, 2, 4, 3, 4][t];
+                let reach = if lattice.layers == 1 { [1, 1, 1, 3, 4][t] } else { [1, 2, 4, 3, 4][t] };
                 let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
                 assert_eq!(c.lists.len, LIST_LEN);
                 let mut portable = c.clone();
@@ -2161,11 +2210,17 @@ mod tests {
                     for pivot in [p, (p + 1) % data.len() as u32] {
                         for c in [&c, &portable] {
                             tried += 1;
-                            let mut got = Nearest::new();
-                            if c.nearest_by_list(q, win, pivot, &mut got) {
-                                proved += 1;
-                                let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                                assert_eq!(got, want, "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {}", c.simd);
+                            // With the winner, and without it where it is
+                            // known to be the pivot's node or a neighbour.
+                            let near = c.som.lattice().chebyshev(win, c.owner[pivot as usize] as usize) <= 1;
+                                            let ws: &[Option<usize>] = if near { &[Some(win), None] } else { &[Some(win)] };
+                            for &w in ws {
+                                let mut got = Nearest::new();
+                                if c.nearest_by_list(q, w, pivot, &mut got) {
+                                    proved += 1;
+                                    let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                                    assert_eq!(got, want, "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {} winner {w:?}", c.simd);
+                                }
                             }
                         }
                     }

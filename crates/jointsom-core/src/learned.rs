@@ -943,7 +943,8 @@ impl LearnedConstraint {
         let in_box = |j: u32| wc.is_none_or(|wc| self.in_box(j, wc));
         // Squared chords from keys: `|q -+ x|^2 = |q|^2 + 1 - 2 |q.x|`
         // for unit x, computed to about 1e-15 (unit scale); `d` is rounded
-        // up by more than that, the lists' chords down.
+        // up by more than that, the lists' chords down (the same `room` in
+        // `list_scan16_avx512`).
         let room = 1e-14 * qq.max(1.0);
         let d = (qq + 1.0 - 2.0 * q.dot(self.samples[p as usize]).abs() + room).max(0.0).sqrt();
         // x cannot enter when `chord(p, x) - d`, a lower bound on its chord
@@ -975,7 +976,7 @@ impl LearnedConstraint {
         if self.simd && k <= 16 {
             if let Some(a) = allowed.filter(|&a| spans[0] <= a) {
                 // SAFETY: AVX-512F was detected (`simd`).
-                return unsafe { self.list_scan16_avx512(q, qq, d, room, p, a, out) };
+                return unsafe { self.list_scan16_avx512(q, qq, d, p, a, out) };
             }
         }
         let base = p as usize * len;
@@ -1008,8 +1009,9 @@ impl LearnedConstraint {
     /// AVX-512F.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, room: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
+    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
         use std::arch::x86_64::*;
+        let room = 1e-14 * qq.max(1.0);
         let k = self.params.k.min(K_MAX);
         debug_assert!((1..=16).contains(&k));
         let len = self.lists.len;

@@ -15,7 +15,7 @@ const EPS: f64 = 1e-12;
 
 /// Largest corral: in 3-D at most four affinely independent points, and
 /// one more while a new point is being tried.
-const CORRAL: usize = 5;
+pub const CORRAL: usize = 5;
 
 /// The point of `conv(points)` nearest the origin, and its weights as
 /// `(index, weight)` pairs (weights sum to 1). `None` for no points.
@@ -28,6 +28,12 @@ pub fn min_norm_point(points: &[Vec3]) -> Option<(Vec3, Vec<(usize, f64)>)> {
 /// arithmetic, so the same point bit for bit).
 pub fn min_norm(points: &[Vec3]) -> Option<Vec3> {
     wolfe(points).map(|r| r.0)
+}
+
+/// [`min_norm`] and the points whose convex combination it is (indices
+/// into `points`, the first `m` of the array): the same point bit for bit.
+pub fn min_norm_corral(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], usize)> {
+    wolfe(points).map(|(x, c, _, m)| (x, c, m))
 }
 
 /// Wolfe's algorithm on fixed-size corrals: the point, the corral's point

@@ -39,7 +39,7 @@
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
 
 use crate::error::{invalid, Error, Result};
-use crate::hull::{min_norm, min_norm_point};
+use crate::hull::{min_norm, min_norm_corral, min_norm_point, CORRAL};
 use crate::quat::{Quat, Vec3};
 use crate::som::{SignMode, Som};
 
@@ -1751,20 +1751,63 @@ impl LearnedConstraint {
     }
 
     fn hull_offset_of(&self, q: Quat, near: &Nearest) -> Option<Vec3> {
+        self.hull_offset_corral(q, near).map(|r| r.0)
+    }
+
+    /// [`Self::hull_offset_of`] and the samples that give it: the corral
+    /// of the nearest hull point (sample indices, the first `m`), or the
+    /// nearest sample alone when the floor decides.
+    fn hull_offset_corral(&self, q: Quat, near: &Nearest) -> Option<(Vec3, [u32; CORRAL], usize)> {
         let mut buf = [Vec3::default(); K_MAX];
         let n = self.tangents_into(q, near, &mut buf);
         let t = &buf[..n];
-        let p = min_norm(t)?;
+        let (p, corral, m) = min_norm_corral(t)?;
+        let mut idx = [0u32; K_MAX];
+        for (slot, j) in idx.iter_mut().zip(self.local(near)) {
+            *slot = j;
+        }
         // The shortest tangent (the first of equal norms), each norm once.
-        let (mut near, mut nn) = (t[0], t[0].norm());
-        for v in &t[1..] {
+        let (mut at, mut nn) = (0, t[0].norm());
+        for (i, v) in t.iter().enumerate().skip(1) {
             let n = v.norm();
             if n.total_cmp(&nn) == std::cmp::Ordering::Less {
-                (near, nn) = (*v, n);
+                (at, nn) = (i, n);
             }
         }
         let floor = nn - self.locality;
-        Some(if floor > p.norm() { near.scale(floor / nn) } else { p })
+        let mut out = [0u32; CORRAL];
+        Some(if floor > p.norm() {
+            out[0] = idx[at];
+            (t[at].scale(floor / nn), out, 1)
+        } else {
+            for (o, &c) in out.iter_mut().zip(&corral[..m]) {
+                *o = idx[c];
+            }
+            (p, out, m)
+        })
+    }
+
+    /// Whether `y`, with its `k` nearest `near`, is within `margin_h +
+    /// BOUNDARY_TOL - SAFE` of its local hull as far as the samples
+    /// `corral` alone show: when they are all local to `y`, their hull is
+    /// part of the local hull, so its distance bounds the full one from
+    /// above; the floor (see `hull_offset`) is bounded by the nearest
+    /// sample's angle less the locality. A `true` is what the full test
+    /// would answer, at a few log maps' cost.
+    fn corral_proves_valid(&self, y: Quat, near: &Nearest, corral: &[u32]) -> bool {
+        if corral.is_empty() || near.len == 0 {
+            return false;
+        }
+        let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
+        let mut t = [Vec3::default(); CORRAL];
+        for (slot, &j) in t.iter_mut().zip(corral) {
+            if !self.local(near).any(|x| x == j) {
+                return false;
+            }
+            *slot = tangent(y, self.samples[j as usize]);
+        }
+        let floor = tangent(y, self.samples[near.index[0] as usize]).norm() - self.locality;
+        floor <= lim && min_norm(&t[..corral.len()]).is_some_and(|p| p.norm() <= lim)
     }
 
     fn margin_h(&self) -> f64 {
@@ -1877,15 +1920,23 @@ impl LearnedConstraint {
         };
         // The first step's neighbours and offset as the test left them (the
         // same values a fresh `hull_offset(q)` would give).
+        // The samples that gave the last hull point, when known.
+        let mut corral = ([0u32; CORRAL], 0);
+        let mut with_corral = |n: &Nearest| {
+            self.hull_offset_corral(q, n).map(|(o, c, k)| {
+                corral = (c, k);
+                o
+            })
+        };
         let (mut prev, first) = match (offset, near) {
             (Some(o), Some(n)) => (n, o),
             (_, Some(n)) => {
-                let o = self.hull_offset_of(q, &n);
+                let o = with_corral(&n);
                 (n, o)
             }
             (_, None) => {
                 let n = self.nearest_from(q, win, None);
-                let o = self.hull_offset_of(q, &n);
+                let o = with_corral(&n);
                 (n, o)
             }
         };
@@ -1938,7 +1989,16 @@ impl LearnedConstraint {
                             self.nearest_into(y, win, None, &mut prev);
                         }
                     }
-                    self.hull_offset_of(y, &prev)
+                    // Valid by the previous hull point's samples alone
+                    // (usually the case one short step after a long one).
+                    if self.corral_proves_valid(y, &prev, &corral.0[..corral.1]) {
+                        reached = true;
+                        break;
+                    }
+                    self.hull_offset_corral(y, &prev).map(|(o, c, k)| {
+                        corral = (c, k);
+                        o
+                    })
                 }
             };
             let Some(x) = x else { break };

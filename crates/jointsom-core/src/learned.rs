@@ -287,12 +287,14 @@ struct SampleLists {
 const TILE_REACH: usize = 2;
 
 /// Most samples for which [`SampleLists`] are built (by brute force, in
-/// O(n^2): about 40 ms at 5,000 samples and 300 ms at 20,000 on the
-/// benchmark machine); larger sets search every query's reach box.
+/// O(n^2): about 45 ms at 5,000 samples and 120 ms at 10,000 on the
+/// benchmark machine, a third of the constraint's construction); larger
+/// sets search every query's reach box.
 const LIST_SAMPLES: usize = 10_000;
 
-/// Entries per sample in [`SampleLists`].
-const LIST_LEN: usize = 48;
+/// Entries per sample in [`SampleLists`] (64 against 48: 1-2% faster
+/// corrections on the benchmark's cone; 32: 7% slower).
+const LIST_LEN: usize = 64;
 
 /// [`LearnedConstraint::nearest_by_list`] is tried only for queries within
 /// this fraction of the list's last chord from the list's sample.

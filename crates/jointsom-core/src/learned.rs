@@ -512,6 +512,53 @@ unsafe fn merge_block(
     (lo, ilo, hi, ihi)
 }
 
+/// The first 16 slots of `out` as two vectors of keys and two of indices.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn load_top16(
+    out: &Nearest,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512i, std::arch::x86_64::__m512d, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    let (kp, ip) = (out.keys.as_ptr(), out.index.as_ptr());
+    (
+        _mm512_loadu_pd(kp),
+        _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.cast())),
+        _mm512_loadu_pd(kp.add(8)),
+        _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8).cast())),
+    )
+}
+
+/// [`load_top16`] back: slots from `k` on are left empty, and `len`
+/// counts the real entries (finite keys) among the first `k`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_top16(
+    out: &mut Nearest,
+    k: usize,
+    lo: std::arch::x86_64::__m512d,
+    ilo: std::arch::x86_64::__m512i,
+    hi: std::arch::x86_64::__m512d,
+    ihi: std::arch::x86_64::__m512i,
+) {
+    use std::arch::x86_64::*;
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let none = _mm512_set1_epi64(i64::from(u32::MAX));
+    let dead = !(((1u32 << k) - 1) as u16);
+    let lo = _mm512_mask_blend_pd(dead as u8, lo, inf);
+    let hi = _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf);
+    let ilo = _mm512_mask_blend_epi64(dead as u8, ilo, none);
+    let ihi = _mm512_mask_blend_epi64((dead >> 8) as u8, ihi, none);
+    let (kp, ip) = (out.keys.as_mut_ptr(), out.index.as_mut_ptr());
+    _mm512_storeu_pd(kp, lo);
+    _mm512_storeu_pd(kp.add(8), hi);
+    _mm256_storeu_si256(ip.cast(), _mm512_cvtepi64_epi32(ilo));
+    _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
+    let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
+    out.len = real.count_ones() as usize;
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -1025,12 +1072,7 @@ impl LearnedConstraint {
         let sp = self.samples.as_ptr().cast::<f64>();
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        let kp = out.keys.as_mut_ptr();
-        let ip = out.index.as_mut_ptr();
-        let mut lo = _mm512_loadu_pd(kp);
-        let mut hi = _mm512_loadu_pd(kp.add(8));
-        let mut ilo = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.cast()));
-        let mut ihi = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8).cast()));
+        let (mut lo, mut ilo, mut hi, mut ihi) = load_top16(out);
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(i64::from(u32::MAX));
         let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
@@ -1072,18 +1114,7 @@ impl LearnedConstraint {
             }
             t += 8;
         }
-        let live: u16 = ((1u32 << k) - 1) as u16;
-        let dead = !live;
-        let lo = _mm512_mask_blend_pd(dead as u8, lo, inf);
-        let hi = _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf);
-        let ilo = _mm512_mask_blend_epi64(dead as u8, ilo, none);
-        let ihi = _mm512_mask_blend_epi64((dead >> 8) as u8, ihi, none);
-        _mm512_storeu_pd(kp, lo);
-        _mm512_storeu_pd(kp.add(8), hi);
-        _mm256_storeu_si256(ip.cast(), _mm512_cvtepi64_epi32(ilo));
-        _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
-        let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
-        out.len = real.count_ones() as usize;
+        store_top16(out, k, lo, ilo, hi, ihi);
         done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
     }
 
@@ -1463,12 +1494,7 @@ impl LearnedConstraint {
         let b = &self.by_node;
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        let kp = out.keys.as_mut_ptr();
-        let ip = out.index.as_mut_ptr();
-        let mut lo = _mm512_loadu_pd(kp);
-        let mut hi = _mm512_loadu_pd(kp.add(8));
-        let mut ilo = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.cast()));
-        let mut ihi = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8).cast()));
+        let (mut lo, mut ilo, mut hi, mut ihi) = load_top16(out);
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(i64::from(u32::MAX));
         let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
@@ -1505,20 +1531,7 @@ impl LearnedConstraint {
             }
             t += 8;
         }
-        // Slots from k on stay empty; len counts the real entries (finite
-        // keys) among the first k.
-        let live: u16 = ((1u32 << k) - 1) as u16;
-        let dead = !live;
-        let lo = _mm512_mask_blend_pd(dead as u8, lo, inf);
-        let hi = _mm512_mask_blend_pd((dead >> 8) as u8, hi, inf);
-        let ilo = _mm512_mask_blend_epi64(dead as u8, ilo, none);
-        let ihi = _mm512_mask_blend_epi64((dead >> 8) as u8, ihi, none);
-        _mm512_storeu_pd(kp, lo);
-        _mm512_storeu_pd(kp.add(8), hi);
-        _mm256_storeu_si256(ip.cast(), _mm512_cvtepi64_epi32(ilo));
-        _mm256_storeu_si256(ip.add(8).cast(), _mm512_cvtepi64_epi32(ihi));
-        let real = u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(lo, inf)) | (u32::from(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(hi, inf)) << 8);
-        out.len = real.count_ones() as usize;
+        store_top16(out, k, lo, ilo, hi, ihi);
     }
 
     /// The `k` candidates (samples of the winner's lattice neighbourhood)

@@ -690,26 +690,29 @@ impl LearnedConstraint {
         c.lists = c.sample_lists();
         // h: median angle from each sample to its nearest other sample;
         // locality: 95th percentile of the angle to the k-th nearest.
-        let k = c.params.k;
-        let (mut nn, mut kth): (Vec<f64>, Vec<f64>) = (0..c.samples.len())
-            .map(|i| {
-                let x = c.samples[i];
-                let mut d: Vec<f64> = c
-                    .candidates(x)
-                    .into_iter()
-                    .filter(|&j| j as usize != i)
-                    .map(|j| x.angle_to(c.samples[j as usize]))
-                    .collect();
-                if d.is_empty() {
-                    return (f64::INFINITY, f64::INFINITY);
-                }
-                let kk = k.min(d.len()) - 1;
-                d.select_nth_unstable_by(kk, f64::total_cmp);
-                let kd = d[kk];
-                let first = d[..=kk].iter().copied().fold(f64::INFINITY, f64::min);
-                (first, kd)
+        // The k nearest other candidates come from the pruned neighbour
+        // scan (by key, the same order as by angle up to rounding), in
+        // parallel; their angles as before.
+        let (mut nn, mut kth): (Vec<f64>, Vec<f64>) = {
+            use rayon::prelude::*;
+            let c = &c;
+            crate::parallel::install(|| {
+                (0..c.samples.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        let x = c.samples[i];
+                        let near = c.nearest(x, Some(i as u32));
+                        let d: Vec<f64> = near.index[..near.len].iter().map(|&j| x.angle_to(c.samples[j as usize])).collect();
+                        if d.is_empty() {
+                            return (f64::INFINITY, f64::INFINITY);
+                        }
+                        let first = d.iter().copied().fold(f64::INFINITY, f64::min);
+                        let kd = d.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                        (first, kd)
+                    })
+                    .unzip()
             })
-            .unzip();
+        };
         nn.retain(|d| d.is_finite());
         kth.retain(|d| d.is_finite());
         nn.sort_by(f64::total_cmp);
@@ -2226,6 +2229,31 @@ mod tests {
         all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         all.truncate(c.params.k);
         all.into_iter().map(|(k, j)| (k.to_bits(), j)).collect()
+    }
+
+    #[test]
+    fn h_and_locality_follow_their_definitions() {
+        // The plain definitions over every candidate's angle: h is the
+        // median nearest-other angle, locality the 95th percentile of the
+        // k-th; on 2-D and 3-D lattices, with duplicated samples.
+        let mut data = cone_data(900, 1.1);
+        data.extend_from_within(0..40);
+        for (lattice, k) in [(Lattice::grid(9, 9), 16), (Lattice::cube(4, 4, 3), 24)] {
+            let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, lattice);
+            let (mut nn, mut kth) = (Vec::new(), Vec::new());
+            for (i, &x) in data.iter().enumerate() {
+                let mut d: Vec<f64> =
+                    c.candidates(x).into_iter().filter(|&j| j as usize != i).map(|j| x.angle_to(data[j as usize])).collect();
+                d.sort_by(f64::total_cmp);
+                nn.push(d[0]);
+                kth.push(d[k.min(d.len()) - 1]);
+            }
+            nn.sort_by(f64::total_cmp);
+            kth.sort_by(f64::total_cmp);
+            let (h, loc) = (nn[nn.len() / 2], kth[kth.len() * 95 / 100]);
+            assert!((c.h() - h).abs() <= 1e-12 * h, "{lattice:?}: h {} against {h}", c.h());
+            assert!((c.locality() - loc).abs() <= 1e-12 * loc, "{lattice:?}: locality {} against {loc}", c.locality());
+        }
     }
 
     #[test]

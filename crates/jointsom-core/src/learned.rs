@@ -287,11 +287,11 @@ struct SampleLists {
 const TILE_REACH: usize = 2;
 
 /// Most samples for which [`SampleLists`] are built (by brute force, in
-/// O(n^2): about 45 ms at 5,000 samples and 120 ms at 10,000 on the
-/// benchmark machine, most of the constraint's construction, which is 1.6
-/// s at 100,000 samples without lists); larger sets search every query's
-/// reach box.
-const LIST_SAMPLES: usize = 10_000;
+/// O(n^2): about 45 ms at 5,000 samples, 120 ms at 10,000 and 370 ms at
+/// 20,000 on the benchmark machine, most of the constraint's construction,
+/// which is 1.6 s at 100,000 samples without lists); larger sets search
+/// every query's reach box.
+const LIST_SAMPLES: usize = 20_000;
 
 /// Entries per sample in [`SampleLists`] (64 against 48: 1-2% faster
 /// corrections on the benchmark's cone; 32: 7% slower).

@@ -90,6 +90,19 @@ fn main() {
         }
         best.1 = best.1.min(t.elapsed().as_secs_f64());
     }
+    // JOINTSOM_PROBE_DUMP=file: each query's validity and correction as
+    // five little-endian f64 (valid as 0/1, then x, y, z, w), to compare
+    // two builds' answers beyond the checksum.
+    if let Ok(f) = std::env::var("JOINTSOM_PROBE_DUMP") {
+        let mut b = Vec::with_capacity(40 * n);
+        for &q in &sphere {
+            let c = lc.correct(q);
+            for v in [f64::from(u8::from(lc.is_valid(q))), c.x, c.y, c.z, c.w] {
+                b.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        std::fs::write(f, b).expect("writable dump file");
+    }
     let (ins, outs): (Vec<Quat>, Vec<Quat>) = sphere.iter().partition(|&&q| lc.is_valid(q));
     for (name, set) in [("valid", &ins), ("invalid", &outs)] {
         let som = lc.som();

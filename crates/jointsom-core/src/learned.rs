@@ -1829,6 +1829,68 @@ impl LearnedConstraint {
         floor <= lim && min_norm(&t[..corral.len()]).is_some_and(|p| p.norm() <= lim)
     }
 
+    /// A squared chord from `y` within which every sample is among `y`'s
+    /// `k` nearest (of any candidate set holding it), by sample `p`'s list
+    /// (see [`Self::corral_alone_proves_valid`]): a sample `c` at chord
+    /// `d_c` from `y` has every sample at least as near `y` within `d_p +
+    /// d_c` of `p`, and fewer than `k` besides `c` are there when the
+    /// list's `k`-th chord is beyond it. 0 without lists.
+    fn nearest_within(&self, y: Quat, p: u32) -> f64 {
+        let len = self.lists.len;
+        if len == 0 {
+            return 0.0;
+        }
+        let kth = f64::from(self.lists.chord[p as usize * len + self.params.k.min(len) - 1]);
+        let dp = sign_free_dist2(y, self.samples[p as usize]).sqrt();
+        // d_c < (kth - 1e-9) / (1 + 1e-9) - d_p, with room for rounding.
+        let r = (kth - 1e-9) / (1.0 + 1e-9) - dp;
+        if r > 0.0 {
+            r * r
+        } else {
+            0.0
+        }
+    }
+
+    /// [`Self::corral_proves_valid`] without the neighbour search at `y`:
+    /// what the search would have shown is bounded instead, through a
+    /// sample `p` near `y` (chord `d_p`) and its list. Each sample `c` of
+    /// `corral` (chord `d_c`) must be
+    /// - a candidate of `y` (its node within reach of `y`'s winner,
+    ///   [`Self::winner_near`]);
+    /// - among `y`'s `k` nearest: a sample at least as near `y` as `c` is
+    ///   within `d_p + d_c` of `p` (triangle inequality), so it is `p` or
+    ///   in `p`'s list there, and fewer than `k` samples besides `c` are
+    ///   when the list's `k`-th chord (chords rounded down; every sample
+    ///   off the list at least its last chord away) is beyond `d_p + d_c`
+    ///   (with room for rounding; [`Self::nearest_within`]);
+    /// - local whoever is nearest: `|y.c| >= cos(locality / 2)`, the
+    ///   least the locality test asks (see [`Self::local`]).
+    ///
+    /// The floor is at most the shortest corral tangent less the locality.
+    /// A `true` is then what the full test would answer at `y`.
+    fn corral_alone_proves_valid(&self, y: Quat, p: u32, corral: &[u32]) -> bool {
+        let len = self.lists.len;
+        if corral.is_empty() || len == 0 {
+            return false;
+        }
+        let within = self.nearest_within(y, p);
+        let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
+        let mut t = [Vec3::default(); CORRAL];
+        let mut nn = f64::INFINITY;
+        for (slot, &j) in t.iter_mut().zip(corral) {
+            let c = self.samples[j as usize];
+            if sign_free_dist2(y, c) >= within
+                || !self.winner_near(y, self.owner[j as usize] as usize)
+                || self.half_locality.is_some_and(|(cl, _)| y.dot(c).abs() < cl + 1e-9)
+            {
+                return false;
+            }
+            *slot = tangent(y, c);
+            nn = nn.min(slot.norm());
+        }
+        nn - self.locality <= lim && min_norm(&t[..corral.len()]).is_some_and(|p| p.norm() <= lim)
+    }
+
     fn margin_h(&self) -> f64 {
         self.params.margin * self.h
     }
@@ -1968,16 +2030,31 @@ impl LearnedConstraint {
             let x = match first.take() {
                 Some(x) => x,
                 None => {
-                    // The test's accept shortcut first: a candidate sample
-                    // within `lim - SAFE` bounds the hull distance below
-                    // `m + BOUNDARY_TOL` (see `test`), the condition that
-                    // ends the loop below, so the loop ends here with the
-                    // same `y` (wide margins: nearly always). Without a
-                    // winner search when one of the previous point's
-                    // neighbours is close enough and provably a candidate
-                    // (`winner_near`); else one of the winner's own samples.
-                    if prev.index[..prev.len].iter().any(|&j| {
-                        self.cuts.accept.admits(y, self.samples[j as usize]) && self.winner_near(y, self.owner[j as usize] as usize)
+                    // Any proof that y is valid ends the loop at y: the
+                    // search and the hull below would reach the same end
+                    // (`d <= m + BOUNDARY_TOL`) there. First the test's
+                    // accept shortcut: a candidate sample within `lim -
+                    // SAFE` bounds the hull distance below that (see
+                    // `test`), without a winner search when the sample is
+                    // provably a candidate (`winner_near`); tried on the
+                    // nearest previous neighbour (wide margins: nearly
+                    // always enough), then on the one nearest y (then on
+                    // all, if that one is within the threshold but not
+                    // provably a candidate). Then the previous hull
+                    // point's samples alone, with bounds in place of a
+                    // neighbour search (the usual end one step after a
+                    // long one).
+                    let accept = |j: u32| self.cuts.accept.admits(y, self.samples[j as usize]);
+                    let candidate = |j: u32| self.winner_near(y, self.owner[j as usize] as usize);
+                    if prev.len > 0 && accept(prev.index[0]) && candidate(prev.index[0]) {
+                        reached = true;
+                        break;
+                    }
+                    let dot = |j: u32| y.dot(self.samples[j as usize]).abs();
+                    let near_prev = prev.index[..prev.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
+                    if near_prev.is_some_and(|p| {
+                        (accept(p) && (candidate(p) || prev.index[..prev.len].iter().any(|&j| accept(j) && candidate(j))))
+                            || self.corral_alone_proves_valid(y, p, &corral.0[..corral.1])
                     }) {
                         reached = true;
                         break;
@@ -1988,8 +2065,6 @@ impl LearnedConstraint {
                     // winner to be the node or a neighbour, and the list
                     // reaches at most `reach - 1` nodes further (so that
                     // all of it is of the winner's candidates).
-                    let dot = |j: u32| y.dot(self.samples[j as usize]).abs();
-                    let near_prev = prev.index[..prev.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
                     let certified = near_prev.filter(|&p| {
                         let o = self.owner[p as usize] as usize;
                         self.lists.len > 0
@@ -2508,6 +2583,70 @@ mod tests {
                 moved += usize::from(got != q);
             }
             assert!(moved > 300, "{moved}");
+        }
+    }
+
+    #[test]
+    fn samples_within_the_list_bound_are_among_the_k_nearest() {
+        // The lemma behind `nearest_within`, against the plain k nearest:
+        // for points near the data and any pivot among their neighbours,
+        // every candidate inside the bound is one of the k nearest; and
+        // the bound admits some (k = 16 and 3).
+        let data = cone_data(2000, 1.0);
+        for k in [16, 3] {
+            let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(14, 14));
+            let mut admitted = 0;
+            for (i, q) in random_quats(1500, 43).into_iter().enumerate() {
+                // Near the data: a sample moved by up to about 2 h.
+                let s = c.samples[i * 7 % c.samples.len()];
+                let y = exp_at(s, tangent(s, q).scale(2.0 * c.h * (i % 5) as f64 / 4.0 / tangent(s, q).norm().max(1e-300)));
+                let reference: Vec<u32> = nearest_reference(&c, y, None).iter().map(|p| p.1).collect();
+                for &p in reference.iter().take(4) {
+                    let within = c.nearest_within(y, p);
+                    for &j in &c.candidates(y) {
+                        if sign_free_dist2(y, c.samples[j as usize]) < within {
+                            admitted += 1;
+                            assert!(reference.contains(&j), "k {k}: sample {j} within the bound of pivot {p} but not among the nearest");
+                        }
+                    }
+                }
+            }
+            assert!(admitted > 1000, "k {k}: {admitted}");
+        }
+    }
+
+    #[test]
+    fn the_corral_alone_proves_only_valid_points() {
+        // Points one correction step past a hull (and some short of it),
+        // with that hull's corral and the nearest previous neighbour as
+        // the pivot: whenever the bounds prove the point valid, the full
+        // test agrees; and they prove it often. Few neighbours (k = 3, 4)
+        // make membership of the k nearest the deciding bound.
+        let data = cone_data(3000, 1.0);
+        for k in [16, 4, 3] {
+            let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(16, 16));
+            let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
+            let (mut proved, mut tried) = (0, 0);
+            for (i, q) in random_quats(3000, 41).into_iter().enumerate() {
+                let near = c.nearest(q, None);
+                let Some((x, corral, m)) = c.hull_offset_corral(q, &near) else { continue };
+                let d = x.norm();
+                if d <= lim {
+                    continue;
+                }
+                // Past the inflated hull by 1e-3 h, or short of it.
+                let past = [1e-3, 1e-3, -0.05, -0.3][i % 4] * c.h;
+                let y = exp_at(q, x.scale((d - c.margin_h() + past) / d));
+                let dot = |j: u32| y.dot(c.samples[j as usize]).abs();
+                let p = near.index[..near.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b))).unwrap();
+                tried += 1;
+                if c.corral_alone_proves_valid(y, p, &corral[..m]) {
+                    proved += 1;
+                    let h = c.hull_distance(y);
+                    assert!(c.is_valid(y) && h <= lim, "k {k}, {y:?}: hull distance {h} against {lim}");
+                }
+            }
+            assert!(proved > tried / 10, "k {k}: proved {proved} of {tried}");
         }
     }
 

@@ -40,6 +40,17 @@ pub fn min_norm_corral(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], usize)
     gjk(points).map(|(x, c, _, m)| (x, c, m))
 }
 
+/// Whether the hull of `points` comes within `r` of the origin: [`min_norm`]
+/// compared with `r` (`|x| <= r`), stopped as soon as the answer is
+/// certain: the current point within `r` (the nearest is nearer still), or
+/// every point beyond the plane normal to the current point `x` at more
+/// than `r` from the origin (`p.x > r |x|` for the most opposed `p`). The
+/// same answer as the full comparison, except within rounding (about
+/// 1e-16 relative) of `r`. `false` for no points.
+pub fn within(points: &[Vec3], r: f64) -> bool {
+    gjk_core(points, |xx, support| xx.sqrt() <= r || support > r * xx.sqrt()).is_some_and(|(x, ..)| x.norm() <= r)
+}
+
 /// Wolfe's algorithm as first written (the reference the faster [`gjk`]
 /// is checked against).
 pub fn min_norm_wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], usize)> {
@@ -199,6 +210,13 @@ fn most_opposed(points: &[Vec3], d: Vec3) -> usize {
 /// constraint's hulls it takes about 100 ns against Wolfe's 230 (16
 /// points; answers within 1e-15 of Wolfe's).
 fn gjk(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize)> {
+    gjk_core(points, |_, _| false)
+}
+
+/// [`gjk`], ending early (with the current point) when `stop(|x|^2, p.x)`
+/// holds for the current point `x` and the point `p` most opposed to it.
+#[inline(always)]
+fn gjk_core(points: &[Vec3], mut stop: impl FnMut(f64, f64) -> bool) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize)> {
     if points.is_empty() {
         return None;
     }
@@ -215,7 +233,8 @@ fn gjk(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize)>
         let j = most_opposed(points, x);
         let pj = points[j];
         let scale = xx.max(pj.norm_squared()).max(f64::MIN_POSITIVE);
-        if x.dot(pj) >= xx - EPS * scale || corral[..m].contains(&j) || m >= 4 {
+        let support = x.dot(pj);
+        if stop(xx, support) || support >= xx - EPS * scale || corral[..m].contains(&j) || m >= 4 {
             break;
         }
         corral[m] = j;
@@ -524,6 +543,39 @@ mod tests {
             inside += usize::from(x.norm() <= 1e-12 * size);
         }
         assert!(inside > 200, "the origin-inside cases are covered ({inside})");
+    }
+
+    #[test]
+    fn within_answers_as_the_nearest_point_does() {
+        // Against the full solve on random, flat and origin-containing
+        // sets, at radii around each set's distance (away from it by more
+        // than rounding); both answers occur.
+        let mut s = 17u64;
+        let (mut yes, mut no) = (0, 0);
+        for case in 0..2000 {
+            let n = 1 + case % 20;
+            let shift = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)).scale([0.0, 0.4, 1.5][case % 3]);
+            let flat = case % 5 == 0;
+            let pts: Vec<Vec3> = (0..n)
+                .map(|_| Vec3::new(lcg(&mut s), lcg(&mut s), if flat { 0.0 } else { lcg(&mut s) }) + shift)
+                .collect();
+            let d = min_norm(&pts).unwrap().norm();
+            for f in [0.0, 0.5, 0.99, 1.01, 2.0] {
+                let r = if d < 1e-12 { f * 1e-9 } else { d * f };
+                if (r - d).abs() <= 1e-9 * d.max(1e-9) && f != 0.0 {
+                    continue;
+                }
+                let want = d <= r;
+                assert_eq!(within(&pts, r), want, "case {case}: distance {d}, radius {r}");
+                if want {
+                    yes += 1;
+                } else {
+                    no += 1;
+                }
+            }
+        }
+        assert!(yes > 1000 && no > 1000, "{yes} {no}");
+        assert!(!within(&[], 1.0));
     }
 
     #[test]

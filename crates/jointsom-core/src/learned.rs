@@ -39,7 +39,7 @@
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
 
 use crate::error::{invalid, Error, Result};
-use crate::hull::{min_norm, min_norm_corral, min_norm_point, CORRAL};
+use crate::hull::{min_norm_corral, min_norm_point, within, CORRAL};
 use crate::quat::{Quat, Vec3};
 use crate::som::{SignMode, Som};
 
@@ -1826,7 +1826,7 @@ impl LearnedConstraint {
             *slot = tangent(y, self.samples[j as usize]);
         }
         let floor = tangent(y, self.samples[near.index[0] as usize]).norm() - self.locality;
-        floor <= lim && min_norm(&t[..corral.len()]).is_some_and(|p| p.norm() <= lim)
+        floor <= lim && within(&t[..corral.len()], lim)
     }
 
     /// A squared chord from `y` within which every sample is among `y`'s
@@ -1873,13 +1873,13 @@ impl LearnedConstraint {
         if corral.is_empty() || len == 0 {
             return false;
         }
-        let within = self.nearest_within(y, p);
+        let inside = self.nearest_within(y, p);
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
         let mut t = [Vec3::default(); CORRAL];
         let mut nn = f64::INFINITY;
         for (slot, &j) in t.iter_mut().zip(corral) {
             let c = self.samples[j as usize];
-            if sign_free_dist2(y, c) >= within
+            if sign_free_dist2(y, c) >= inside
                 || !self.winner_near(y, self.owner[j as usize] as usize)
                 || self.half_locality.is_some_and(|(cl, _)| y.dot(c).abs() < cl + 1e-9)
             {
@@ -1888,7 +1888,7 @@ impl LearnedConstraint {
             *slot = tangent(y, c);
             nn = nn.min(slot.norm());
         }
-        nn - self.locality <= lim && min_norm(&t[..corral.len()]).is_some_and(|p| p.norm() <= lim)
+        nn - self.locality <= lim && within(&t[..corral.len()], lim)
     }
 
     fn margin_h(&self) -> f64 {
@@ -1960,7 +1960,7 @@ impl LearnedConstraint {
             v[n] = if r.w < 0.0 { -r.vector() } else { r.vector() };
             n += 1;
         }
-        if min_norm(&v[..n]).is_some_and(|p| p.norm() <= 1e-12) {
+        if within(&v[..n], 1e-12) {
             return Test::Valid;
         }
         let offset = self.hull_offset_of(q, &near);

@@ -301,6 +301,10 @@ const LIST_LEN: usize = 64;
 /// this fraction of the list's last chord from the list's sample.
 const LIST_REACH: f64 = 0.3;
 
+/// Most candidate slots (samples plus padding) of a reach box that
+/// [`LearnedConstraint::nearest_far`] keys on the stack (14 KiB in all).
+const FAR_MAX: usize = 512;
+
 /// An angle threshold `theta` as the tests `angle <= theta` need it
 /// without log maps: the angle of `r` (sign-aligned, `w >= 0`) is
 /// `2 atan2(|v|, w)`, so `angle <= theta` is `|v|^2 <= w^2 tan^2(theta/2)`
@@ -1576,6 +1580,130 @@ impl LearnedConstraint {
         });
     }
 
+    /// [`Self::nearest_from`]`(q, win, None)` for a query far from the
+    /// data (the test's reject shortcut fired): there the running `k`-th
+    /// key tightens slowly (every candidate is about as far), and the box
+    /// scan merges most blocks it reads. Instead every candidate's key is
+    /// computed once (as in the box scan, bit for bit) while keeping, per
+    /// lane, the two largest `|q.s|`: sixteen distinct candidates, so the
+    /// `k`-th largest (`k <= 16`) is at least their smallest, `L`. Only
+    /// the candidates with `|q.s| >= L` are then packed and merged (a few
+    /// blocks): the same `k` nearest, in the same order. Falls back to the
+    /// box scan on 3-D lattices (their boxes are large), for `k > 16`, or
+    /// boxes of more than [`FAR_MAX`] samples.
+    fn nearest_far(&self, q: Quat, win: usize) -> Nearest {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && self.params.k <= 16 && self.som.lattice().layers == 1 {
+            let mut out = Nearest::new();
+            // SAFETY: AVX-512F was detected (`simd`).
+            if unsafe { self.nearest_far_avx512(q, win, &mut out) } {
+                return out;
+            }
+        }
+        self.nearest_from(q, win, None)
+    }
+
+    /// [`Self::nearest_far`] with AVX-512, into `out` (fresh, from
+    /// `Nearest::new`); `false` (and `out` untouched) when the box holds
+    /// more than [`FAR_MAX`] slots.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn nearest_far_avx512(&self, q: Quat, win: usize, out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let l = self.som.lattice();
+        let (r0, c0, _) = l.coords(win);
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
+        let b = &self.by_node;
+        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
+        if total + 8 * (rb - ra + 1) > FAR_MAX {
+            return false;
+        }
+        let k = self.params.k.min(K_MAX);
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let abs = _mm512_set1_epi64(i64::MAX);
+        let none = _mm512_set1_pd(-1.0);
+        // Pass 1: |q.s| of every candidate (lanes past a row's run: -1),
+        // stored in blocks of 8 with the indices, and the two largest per
+        // lane.
+        let mut dots = std::mem::MaybeUninit::<[f64; FAR_MAX]>::uninit();
+        let mut idx = std::mem::MaybeUninit::<[u32; FAR_MAX]>::uninit();
+        let (dp, ip) = (dots.as_mut_ptr().cast::<f64>(), idx.as_mut_ptr().cast::<u32>());
+        let (mut top1, mut top2) = (_mm512_set1_pd(-1.0), _mm512_set1_pd(-1.0));
+        let mut n = 0;
+        for r in ra..=rb {
+            let (o, end) = (b.start[r * l.cols + ca], b.start[r * l.cols + cb + 1]);
+            let mut t = o;
+            while t < end {
+                let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+                // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+                let ld = |c: &[f64]| unsafe { _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t)) };
+                // The box scan's key arithmetic (`scan_run16_avx512`).
+                let d = _mm512_add_pd(
+                    _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
+                    _mm512_mul_pd(qw, ld(&b.w)),
+                );
+                let a = _mm512_mask_blend_pd(lanes, none, _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(d), abs)));
+                // SAFETY: n + 8 <= FAR_MAX (checked above: each row adds
+                // at most its run and 7 lanes of padding).
+                unsafe {
+                    _mm512_storeu_pd(dp.add(n), a);
+                    _mm256_storeu_si256(
+                        ip.add(n).cast(),
+                        _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(u16::from(lanes), b.index.as_ptr().add(t).cast())),
+                    );
+                }
+                top2 = _mm512_max_pd(top2, _mm512_min_pd(top1, a));
+                top1 = _mm512_max_pd(top1, a);
+                n += 8;
+                t += 8;
+            }
+        }
+        // L: the smallest of the sixteen (-1 when a lane saw fewer than
+        // two candidates: then every candidate passes).
+        let floor = _mm512_set1_pd(_mm512_reduce_min_pd(top2));
+        // Pass 2: the candidates at or above L, packed, then merged.
+        let mut keys = std::mem::MaybeUninit::<[f64; FAR_MAX]>::uninit();
+        let mut kidx = std::mem::MaybeUninit::<[u64; FAR_MAX]>::uninit();
+        let (kp, kip) = (keys.as_mut_ptr().cast::<f64>(), kidx.as_mut_ptr().cast::<u64>());
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let mut m = 0;
+        let mut t = 0;
+        while t < n {
+            // SAFETY: t + 8 <= n <= FAR_MAX, all written in pass 1.
+            let a = unsafe { _mm512_loadu_pd(dp.add(t)) };
+            let pass = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, floor) & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, _mm512_setzero_pd());
+            if pass != 0 {
+                let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(a), sign));
+                // SAFETY: as above; m + popcount(pass) <= t + 8 <= FAR_MAX.
+                unsafe {
+                    let iv = _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(t).cast()));
+                    _mm512_mask_compressstoreu_pd(kp.add(m).cast(), pass, key);
+                    _mm512_mask_compressstoreu_epi64(kip.add(m).cast(), pass, iv);
+                }
+                m += pass.count_ones() as usize;
+            }
+            t += 8;
+        }
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
+        let (mut lo, mut ilo, mut hi, mut ihi) = (inf, nonei, inf, nonei);
+        let mut t = 0;
+        while t < m {
+            let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
+            // SAFETY: lanes below m - t were written above.
+            let (kv, iv) = unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
+            (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+            t += 8;
+        }
+        store_top16(out, k, lo, ilo, hi, ihi);
+        true
+    }
+
     /// [`Self::nearest_from`] with AVX-512 throughout, so that the node
     /// masks and the sample scans inline into one loop over the rows; the
     /// mask radius `T` is recomputed only when the `k`-th key changes.
@@ -2016,7 +2144,7 @@ impl LearnedConstraint {
                 (n, o)
             }
             (_, None) => {
-                let n = self.nearest_from(q, win, None);
+                let n = self.nearest_far(q, win);
                 let o = with_corral(&n);
                 (n, o)
             }
@@ -2429,6 +2557,10 @@ mod tests {
             (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 64], 4),
             (Lattice::cube(5, 3, 7), [1, 7, 16, 20, 33], 2),
             (Lattice::cube(4, 7, 3), [2, 9, 16, 18, 30], 3),
+            // 2-D with reach 2; and a box of every sample (more than the
+            // far scan keys on the stack: it falls back).
+            (Lattice::grid(9, 13), [1, 4, 16, 17, 20], 2),
+            (Lattice::grid(4, 4), [1, 3, 16, 16, 30], 4),
         ] {
             for k in ks {
                 let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
@@ -2450,6 +2582,12 @@ mod tests {
                         let got = c.nearest(q, skip);
                         let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
                         assert_eq!(got, want, "k {k} lattice {lattice:?} query {i} simd {}", c.simd);
+                        // The far-query scan (any query: it is exact).
+                        if skip.is_none() {
+                            let got = c.nearest_far(q, c.som.winner(q, SignMode::Nearest).index as usize);
+                            let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                            assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {}", c.simd);
+                        }
                     }
                 }
             }

@@ -118,28 +118,14 @@ pub fn exp_at(p: Quat, t: Vec3) -> Quat {
     (p * Quat::from_axis_angle(t.scale(1.0 / a), a)).try_normalize().unwrap_or(p)
 }
 
-/// `out[i] = log_factor(s[i], w[i])` (anything where `s[i] == 0`), vectorized
-/// where the CPU allows; the same bits either way (no fused operations).
-fn log_factors(s: &[f64], w: &[f64], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: AVX-512F was detected.
-        return unsafe { log_factors_avx512(s, w, out) };
-    }
-    log_factors_plain(s, w, out);
-}
-
+/// `out[i] = log_factor(s[i], w[i])` (anything where `s[i] == 0`): a loop
+/// that vectorizes where it is inlined into AVX-512 code (the same bits
+/// either way: no fused operations).
 #[inline(always)]
 fn log_factors_plain(s: &[f64], w: &[f64], out: &mut [f64]) {
     for ((o, &s), &w) in out.iter_mut().zip(s).zip(w) {
         *o = log_factor(s, w);
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn log_factors_avx512(s: &[f64], w: &[f64], out: &mut [f64]) {
-    log_factors_plain(s, w, out);
 }
 
 /// Hull distances below `INSIDE * h` count as inside (flat hulls of 2-D
@@ -1311,24 +1297,89 @@ impl LearnedConstraint {
         if near.len == 0 {
             return 0;
         }
-        let (mut s, mut w) = ([0.0f64; K_MAX], [0.0f64; K_MAX]);
+        let mut idx = [0u32; K_MAX];
         let mut n = 0;
-        let qc = q.conjugate();
         for j in self.local(near) {
-            let mut r = qc * self.samples[j as usize];
-            if r.w < 0.0 {
-                r = -r;
-            }
-            buf[n] = r.vector();
-            (s[n], w[n]) = (buf[n].norm(), r.w);
+            idx[n] = j;
             n += 1;
         }
-        let mut f = [0.0f64; K_MAX];
-        log_factors(&s[..n], &w[..n], &mut f[..n]);
-        for i in 0..n {
-            buf[i] = if s[i] == 0.0 { Vec3::default() } else { buf[i].scale(f[i]) };
-        }
+        let mut norms = [0.0f64; K_MAX];
+        self.tangents_norms(q, &idx[..n], buf, &mut norms);
         n
+    }
+
+    /// `buf[i] = tangent(q, samples[idx[i]])` and `norms[i] = buf[i].norm()`,
+    /// bit for bit (AVX-512 where detected: the same operations in the
+    /// same order, no fused multiply-adds).
+    fn tangents_norms(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: &mut [f64]) {
+        // (Gathers cost more than they save below 4 samples.)
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && idx.len() >= 4 {
+            // SAFETY: AVX-512F was detected (`simd`).
+            unsafe { self.tangents_avx512(q, idx, buf, norms) };
+            return;
+        }
+        for ((t, n), &j) in buf.iter_mut().zip(norms.iter_mut()).zip(idx) {
+            *t = tangent(q, self.samples[j as usize]);
+            *n = t.norm();
+        }
+    }
+
+    /// [`Self::tangents_norms`] on vectors of 8 samples (gathered).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tangents_avx512(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: &mut [f64]) {
+        use std::arch::x86_64::*;
+        let n = idx.len();
+        assert!(n <= K_MAX && buf.len() >= n && norms.len() >= n && idx.iter().all(|&j| (j as usize) < self.samples.len()));
+        let qc = q.conjugate();
+        let (ax, ay, az, aw) = (_mm512_set1_pd(qc.x), _mm512_set1_pd(qc.y), _mm512_set1_pd(qc.z), _mm512_set1_pd(qc.w));
+        let sp = self.samples.as_ptr().cast::<f64>();
+        let four = _mm256_set1_epi32(4);
+        let zero = _mm512_setzero_pd();
+        let (mut s, mut w) = ([0.0f64; K_MAX], [0.0f64; K_MAX]);
+        let (mut vx, mut vy, mut vz) = ([0.0f64; K_MAX], [0.0f64; K_MAX], [0.0f64; K_MAX]);
+        let mut t = 0;
+        while t < n {
+            let lanes: u8 = if n - t >= 8 { 0xFF } else { (1u8 << (n - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; every index is below
+            // the sample count (asserted), rows of 4 f64.
+            let ij = unsafe { _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(u16::from(lanes), idx.as_ptr().add(t).cast())) };
+            let at = _mm256_mullo_epi32(ij, four);
+            let g = |c: usize| unsafe { _mm512_mask_i32gather_pd::<8>(zero, lanes, at, sp.add(c)) };
+            let (bx, by, bz, bw) = (g(0), g(1), g(2), g(3));
+            let (add, sub, mul) = (_mm512_add_pd, _mm512_sub_pd, _mm512_mul_pd);
+            // The Hamilton product `qc * b` as `Quat::mul` writes it.
+            let rx = sub(add(add(mul(aw, bx), mul(ax, bw)), mul(ay, bz)), mul(az, by));
+            let ry = add(add(sub(mul(aw, by), mul(ax, bz)), mul(ay, bw)), mul(az, bx));
+            let rz = add(sub(add(mul(aw, bz), mul(ax, by)), mul(ay, bx)), mul(az, bw));
+            let rw = sub(sub(sub(mul(aw, bw), mul(ax, bx)), mul(ay, by)), mul(az, bz));
+            // Sign-aligned (w >= 0): negated where w < 0.
+            let neg = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(rw, zero);
+            let sign = _mm512_set1_epi64(i64::MIN);
+            let flip = |v: __m512d| _mm512_castsi512_pd(_mm512_mask_xor_epi64(_mm512_castpd_si512(v), neg, _mm512_castpd_si512(v), sign));
+            let (rx, ry, rz, rw) = (flip(rx), flip(ry), flip(rz), flip(rw));
+            let sn = _mm512_sqrt_pd(add(add(mul(rx, rx), mul(ry, ry)), mul(rz, rz)));
+            // SAFETY: t + 8 <= K_MAX: the arrays hold K_MAX (a multiple of
+            // 8) and t < n <= K_MAX, t a multiple of 8.
+            unsafe {
+                _mm512_storeu_pd(vx.as_mut_ptr().add(t), rx);
+                _mm512_storeu_pd(vy.as_mut_ptr().add(t), ry);
+                _mm512_storeu_pd(vz.as_mut_ptr().add(t), rz);
+                _mm512_storeu_pd(s.as_mut_ptr().add(t), sn);
+                _mm512_storeu_pd(w.as_mut_ptr().add(t), rw);
+            }
+            t += 8;
+        }
+        let mut f = [0.0f64; K_MAX];
+        log_factors_plain(&s[..n], &w[..n], &mut f[..n]);
+        for i in 0..n {
+            buf[i] = if s[i] == 0.0 { Vec3::default() } else { Vec3::new(vx[i], vy[i], vz[i]).scale(f[i]) };
+            norms[i] = buf[i].norm();
+        }
     }
 
     /// The nearest candidates within locality of the nearest one: rotation
@@ -1905,20 +1956,22 @@ impl LearnedConstraint {
     /// of the nearest hull point (sample indices, the first `m`), or the
     /// nearest sample alone when the floor decides.
     fn hull_offset_corral(&self, q: Quat, near: &Nearest) -> Option<(Vec3, [u32; CORRAL], usize)> {
+        let mut idx = [0u32; K_MAX];
+        let mut n = 0;
+        for j in self.local(near) {
+            idx[n] = j;
+            n += 1;
+        }
         let mut buf = [Vec3::default(); K_MAX];
-        let n = self.tangents_into(q, near, &mut buf);
+        let mut norms = [0.0f64; K_MAX];
+        self.tangents_norms(q, &idx[..n], &mut buf, &mut norms);
         let t = &buf[..n];
         let (p, corral, m) = min_norm_corral(t)?;
-        let mut idx = [0u32; K_MAX];
-        for (slot, j) in idx.iter_mut().zip(self.local(near)) {
-            *slot = j;
-        }
-        // The shortest tangent (the first of equal norms), each norm once.
-        let (mut at, mut nn) = (0, t[0].norm());
-        for (i, v) in t.iter().enumerate().skip(1) {
-            let n = v.norm();
-            if n.total_cmp(&nn) == std::cmp::Ordering::Less {
-                (at, nn) = (i, n);
+        // The shortest tangent (the first of equal norms).
+        let (mut at, mut nn) = (0, norms[0]);
+        for (i, &v) in norms[..n].iter().enumerate().skip(1) {
+            if v.total_cmp(&nn) == std::cmp::Ordering::Less {
+                (at, nn) = (i, v);
             }
         }
         let floor = nn - self.locality;
@@ -1946,14 +1999,16 @@ impl LearnedConstraint {
             return false;
         }
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
-        let mut t = [Vec3::default(); CORRAL];
-        for (slot, &j) in t.iter_mut().zip(corral) {
-            if !self.local(near).any(|x| x == j) {
-                return false;
-            }
-            *slot = tangent(y, self.samples[j as usize]);
+        if !corral.iter().all(|&j| self.local(near).any(|x| x == j)) {
+            return false;
         }
-        let floor = tangent(y, self.samples[near.index[0] as usize]).norm() - self.locality;
+        // The corral's tangents and, last, the nearest sample's.
+        let mut idx = [0u32; CORRAL + 1];
+        idx[..corral.len()].copy_from_slice(corral);
+        idx[corral.len()] = near.index[0];
+        let (mut t, mut norms) = ([Vec3::default(); CORRAL + 1], [0.0f64; CORRAL + 1]);
+        self.tangents_norms(y, &idx[..=corral.len()], &mut t, &mut norms);
+        let floor = norms[corral.len()] - self.locality;
         floor <= lim && within(&t[..corral.len()], lim)
     }
 
@@ -2003,9 +2058,7 @@ impl LearnedConstraint {
         }
         let inside = self.nearest_within(y, p);
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
-        let mut t = [Vec3::default(); CORRAL];
-        let mut nn = f64::INFINITY;
-        for (slot, &j) in t.iter_mut().zip(corral) {
+        for &j in corral {
             let c = self.samples[j as usize];
             if sign_free_dist2(y, c) >= inside
                 || !self.winner_near(y, self.owner[j as usize] as usize)
@@ -2013,9 +2066,10 @@ impl LearnedConstraint {
             {
                 return false;
             }
-            *slot = tangent(y, c);
-            nn = nn.min(slot.norm());
         }
+        let (mut t, mut norms) = ([Vec3::default(); CORRAL], [0.0f64; CORRAL]);
+        self.tangents_norms(y, corral, &mut t, &mut norms);
+        let nn = norms[..corral.len()].iter().copied().fold(f64::INFINITY, f64::min);
         nn - self.locality <= lim && within(&t[..corral.len()], lim)
     }
 
@@ -2303,20 +2357,33 @@ mod tests {
 
     #[test]
     fn batched_tangents_are_the_tangent_bit_for_bit() {
+        // The vector (gathered) and the portable batch, for 1 to 40
+        // neighbours (tails of the 8-lane blocks), tangents and norms.
         let data = cone_data(1500, 1.0);
-        let c = fitted(LearnedParams::default(), &data, Lattice::grid(12, 12));
         let mut seen = 0;
-        for q in random_quats(300, 17).into_iter().chain(data.iter().step_by(37).copied()) {
-            let near = c.nearest(q, None);
-            let mut buf = [Vec3::default(); K_MAX];
-            let n = c.tangents_into(q, &near, &mut buf);
-            let want: Vec<Vec3> = c.local(&near).map(|j| tangent(q, c.samples[j as usize])).collect();
-            assert_eq!(n, want.len());
-            for (a, b) in buf[..n].iter().zip(&want) {
-                assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits));
+        for k in [16, 3, 40] {
+            let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(12, 12));
+            let mut portable = c.clone();
+            portable.simd = false;
+            for q in random_quats(300, 17).into_iter().chain(data.iter().step_by(37).copied()) {
+                let near = c.nearest(q, None);
+                let want: Vec<Vec3> = c.local(&near).map(|j| tangent(q, c.samples[j as usize])).collect();
+                for c in [&c, &portable] {
+                    let mut buf = [Vec3::default(); K_MAX];
+                    let n = c.tangents_into(q, &near, &mut buf);
+                    assert_eq!(n, want.len());
+                    let idx: Vec<u32> = c.local(&near).collect();
+                    let (mut t, mut norms) = ([Vec3::default(); K_MAX], [0.0; K_MAX]);
+                    c.tangents_norms(q, &idx, &mut t, &mut norms);
+                    for ((a, b), (t, &m)) in buf[..n].iter().zip(&want).zip(t.iter().zip(&norms)) {
+                        assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits), "simd {}", c.simd);
+                        assert_eq!([t.x, t.y, t.z, m].map(f64::to_bits), [b.x, b.y, b.z, b.norm()].map(f64::to_bits));
+                    }
+                    seen += n;
+                }
             }
-            seen += n;
         }
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(12, 12));
         // A query on a sample: its own tangent is exactly zero.
         let q = data[10];
         let near = c.nearest(q, None);

@@ -2051,10 +2051,14 @@ impl LearnedConstraint {
     ///
     /// The floor is at most the shortest corral tangent less the locality.
     /// A `true` is then what the full test would answer at `y`.
-    fn corral_alone_proves_valid(&self, y: Quat, p: u32, corral: &[u32]) -> bool {
+    ///
+    /// `Some(true)`: valid. `Some(false)`: the corral's hull is too far,
+    /// so [`Self::corral_proves_valid`] (the same hull) would fail too.
+    /// `None`: nothing shown.
+    fn corral_alone_proves_valid(&self, y: Quat, p: u32, corral: &[u32]) -> Option<bool> {
         let len = self.lists.len;
         if corral.is_empty() || len == 0 {
-            return false;
+            return None;
         }
         let inside = self.nearest_within(y, p);
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
@@ -2064,13 +2068,19 @@ impl LearnedConstraint {
                 || !self.winner_near(y, self.owner[j as usize] as usize)
                 || self.half_locality.is_some_and(|(cl, _)| y.dot(c).abs() < cl + 1e-9)
             {
-                return false;
+                return None;
             }
         }
         let (mut t, mut norms) = ([Vec3::default(); CORRAL], [0.0f64; CORRAL]);
         self.tangents_norms(y, corral, &mut t, &mut norms);
         let nn = norms[..corral.len()].iter().copied().fold(f64::INFINITY, f64::min);
-        nn - self.locality <= lim && within(&t[..corral.len()], lim)
+        // The hull test as `corral_proves_valid` makes it (the same
+        // tangents and limit); its floor comes from the true nearest, at
+        // most `nn` away, so a floor too high here decides nothing.
+        if !within(&t[..corral.len()], lim) {
+            return Some(false);
+        }
+        (nn - self.locality <= lim).then_some(true)
     }
 
     fn margin_h(&self) -> f64 {
@@ -2234,9 +2244,14 @@ impl LearnedConstraint {
                     }
                     let dot = |j: u32| y.dot(self.samples[j as usize]).abs();
                     let near_prev = prev.index[..prev.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b)));
+                    // (`hull_ok`: what the corral's hull showed, when the
+                    // bounds proved it local.)
+                    let mut hull_ok = None;
                     if near_prev.is_some_and(|p| {
-                        (accept(p) && (candidate(p) || prev.index[..prev.len].iter().any(|&j| accept(j) && candidate(j))))
-                            || self.corral_alone_proves_valid(y, p, &corral.0[..corral.1])
+                        (accept(p) && (candidate(p) || prev.index[..prev.len].iter().any(|&j| accept(j) && candidate(j)))) || {
+                            hull_ok = self.corral_alone_proves_valid(y, p, &corral.0[..corral.1]);
+                            hull_ok == Some(true)
+                        }
                     }) {
                         reached = true;
                         break;
@@ -2266,8 +2281,9 @@ impl LearnedConstraint {
                         }
                     }
                     // Valid by the previous hull point's samples alone
-                    // (usually the case one short step after a long one).
-                    if self.corral_proves_valid(y, &prev, &corral.0[..corral.1]) {
+                    // (usually the case one short step after a long one),
+                    // unless their hull was already found too far.
+                    if hull_ok.is_none() && self.corral_proves_valid(y, &prev, &corral.0[..corral.1]) {
                         reached = true;
                         break;
                     }
@@ -2831,7 +2847,7 @@ mod tests {
         for k in [16, 4, 3] {
             let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(16, 16));
             let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
-            let (mut proved, mut tried) = (0, 0);
+            let (mut proved, mut refused, mut tried) = (0, 0, 0);
             for (i, q) in random_quats(3000, 41).into_iter().enumerate() {
                 let near = c.nearest(q, None);
                 let Some((x, corral, m)) = c.hull_offset_corral(q, &near) else { continue };
@@ -2845,13 +2861,22 @@ mod tests {
                 let dot = |j: u32| y.dot(c.samples[j as usize]).abs();
                 let p = near.index[..near.len].iter().copied().max_by(|&a, &b| dot(a).total_cmp(&dot(b))).unwrap();
                 tried += 1;
-                if c.corral_alone_proves_valid(y, p, &corral[..m]) {
-                    proved += 1;
-                    let h = c.hull_distance(y);
-                    assert!(c.is_valid(y) && h <= lim, "k {k}, {y:?}: hull distance {h} against {lim}");
+                match c.corral_alone_proves_valid(y, p, &corral[..m]) {
+                    Some(true) => {
+                        proved += 1;
+                        let h = c.hull_distance(y);
+                        assert!(c.is_valid(y) && h <= lim, "k {k}, {y:?}: hull distance {h} against {lim}");
+                    }
+                    // Too far by the corral: so says the proof with y's
+                    // true neighbours.
+                    Some(false) => {
+                        refused += 1;
+                        assert!(!c.corral_proves_valid(y, &c.nearest(y, None), &corral[..m]), "k {k}, {y:?}");
+                    }
+                    None => {}
                 }
             }
-            assert!(proved > tried / 10, "k {k}: proved {proved} of {tried}");
+            assert!(proved > tried / 10 && refused > tried / 20, "k {k}: proved {proved}, refused {refused} of {tried}");
         }
     }
 

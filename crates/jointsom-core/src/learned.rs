@@ -206,6 +206,11 @@ pub struct LearnedConstraint {
     /// The same for lattice radius 1: within `winner_ball1[o]` of `o`'s
     /// weight, the winner is `o` or one of its immediate neighbours.
     winner_ball1: Vec<f64>,
+    /// Per node `o`, the [`RIVALS`] nodes beyond lattice radius 1 nearest
+    /// `o`'s weight (sign-free), ascending by that distance, as `(node,
+    /// distance rounded down)`: [`Self::winner_within1`] checks those a
+    /// query could prefer to `o` when it lies outside `winner_ball1[o]`.
+    rivals: Vec<(u32, f64)>,
     params: LearnedParams,
     /// Median nearest-neighbour angle of the samples (radians).
     h: f64,
@@ -387,6 +392,9 @@ struct ByNode {
 /// the O(nodes^2) pass takes about 0.03 s on 2 cores at 4096 nodes (0.17 s
 /// at 10,000); larger maps find every winner by search.
 const WINNER_BALL_NODES: usize = 4096;
+
+/// Nodes per [`LearnedConstraint::rivals`] list.
+const RIVALS: usize = 12;
 
 /// The chord `T` of the node masks for the running `k`-th key `-|q.s_k|`
 /// (see `scan_mask`): `T^2 = |q|^2 + 1 - 2 |q.s_k| + 2e-12` (relative for
@@ -651,6 +659,7 @@ impl LearnedConstraint {
             simd: false,
             winner_ball: Vec::new(),
             winner_ball1: Vec::new(),
+            rivals: Vec::new(),
             params,
             h: 0.0,
             boundary: Vec::new(),
@@ -677,6 +686,7 @@ impl LearnedConstraint {
         }
         c.reach_radius = c.reach_radii();
         (c.winner_ball, c.winner_ball1) = c.winner_balls();
+        c.rivals = c.rival_lists();
         c.tiles = c.tile_balls();
         c.lists = c.sample_lists();
         // h: median angle from each sample to its nearest other sample;
@@ -813,6 +823,56 @@ impl LearnedConstraint {
     /// w_o| > |y -+ w_o|` (triangle inequality), so it cannot win, nor tie.
     fn winner_near(&self, y: Quat, o: usize) -> bool {
         sign_free_dist2(y, self.som.prototype(o)).sqrt() < self.winner_ball[o]
+    }
+
+    /// [`Self::rivals`] for every node (empty above [`WINNER_BALL_NODES`]
+    /// nodes, as the balls): O(nodes^2), in parallel.
+    fn rival_lists(&self) -> Vec<(u32, f64)> {
+        use rayon::prelude::*;
+        let l = self.som.lattice();
+        let w = self.som.prototypes();
+        if w.len() > WINNER_BALL_NODES || w.len() <= RIVALS {
+            return Vec::new();
+        }
+        crate::parallel::install(|| {
+            (0..w.len())
+                .into_par_iter()
+                .flat_map_iter(|o| {
+                    let mut d: Vec<(f64, u32)> = (0..w.len())
+                        .filter(|&u| l.chebyshev(o, u) > 1)
+                        .map(|u| (sign_free_dist2(w[u], w[o]).sqrt(), u as u32))
+                        .collect();
+                    d.select_nth_unstable_by(RIVALS - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                    d.truncate(RIVALS);
+                    d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                    // Rounded down, for the bound below.
+                    d.into_iter().map(|(x, u)| (u, (x * (1.0 - 1e-9) - 1e-12).max(0.0)))
+                })
+                .collect()
+        })
+    }
+
+    /// Whether the winner of `y` is certainly `o` or one of its lattice
+    /// neighbours, without searching: within `winner_ball1[o]` of `o`'s
+    /// weight; or else, at distance `d` from it, when every node beyond
+    /// radius 1 that could be within `d` of `y` (its weight within `2 d`
+    /// of `o`'s, by the triangle inequality) is among `o`'s
+    /// [`Self::rivals`] and measured farther than `d` (with room for
+    /// rounding: no ties).
+    fn winner_within1(&self, y: Quat, o: usize) -> bool {
+        let d = sign_free_dist2(y, self.som.prototype(o)).sqrt();
+        if d < self.winner_ball1[o] {
+            return true;
+        }
+        let Some(list) = self.rivals.get(o * RIVALS..(o + 1) * RIVALS) else {
+            return false;
+        };
+        let reach = 2.0 * d * (1.0 + 1e-9) + 1e-12;
+        if list[RIVALS - 1].1 <= reach {
+            return false;
+        }
+        let far = d * (1.0 + 1e-9) + 1e-12;
+        list.iter().take_while(|r| r.1 <= reach).all(|&(u, _)| sign_free_dist2(y, self.som.prototype(u as usize)).sqrt() > far)
     }
 
     /// [`SampleLists`] by brute force over all pairs, in parallel; none
@@ -2266,7 +2326,7 @@ impl LearnedConstraint {
                         let o = self.owner[p as usize] as usize;
                         self.lists.len > 0
                             && self.lists.span[p as usize * self.lists.len.div_ceil(8)] < self.params.reach
-                            && sign_free_dist2(y, self.som.prototype(o)).sqrt() < self.winner_ball1[o]
+                            && self.winner_within1(y, o)
                     });
                     if !certified.is_some_and(|p| self.nearest_by_list(y, None, p, &mut prev)) {
                         let win = self.som.winner(y, SignMode::Nearest).index as usize;
@@ -2755,6 +2815,37 @@ mod tests {
                 }
             }
             assert!(held > tried / 5, "{lattice:?} reach {reach}: held {held} of {tried}");
+        }
+    }
+
+    #[test]
+    fn winner_within1_proves_the_winner_next_to_the_node() {
+        // Points near nodes at several offsets (either sign), and anywhere:
+        // whenever it holds, the true winner is the node or a lattice
+        // neighbour; it holds more often than the ball alone.
+        let data = cone_data(1500, 1.2);
+        for lattice in [Lattice::grid(12, 12), Lattice::cube(6, 6, 5)] {
+            let c = fitted(LearnedParams::default(), &data, lattice);
+            let (mut held, mut ball, mut tried) = (0, 0, 0);
+            for (i, q) in random_quats(4000, 13).into_iter().enumerate() {
+                let o = i % c.som.len();
+                let w = c.som.prototype(o).try_normalize().unwrap();
+                let t = 0.015 * (i % 7) as f64;
+                let mut near = Quat::from_xyzw(w.x + t * q.x, w.y + t * q.y, w.z + t * q.z, w.w + t * q.w).try_normalize().unwrap();
+                if i % 2 == 1 {
+                    near = -near;
+                }
+                for y in [near, q] {
+                    tried += 1;
+                    ball += usize::from(sign_free_dist2(y, c.som.prototype(o)).sqrt() < c.winner_ball1[o]);
+                    if c.winner_within1(y, o) {
+                        held += 1;
+                        let win = c.som.winner(y, SignMode::Nearest).index as usize;
+                        assert!(lattice.chebyshev(win, o) <= 1, "{lattice:?}: winner {win}, node {o}");
+                    }
+                }
+            }
+            assert!(held > ball + tried / 50 && ball > tried / 10, "{lattice:?}: held {held}, by the ball {ball}, of {tried}");
         }
     }
 

@@ -831,7 +831,7 @@ impl LearnedConstraint {
         use rayon::prelude::*;
         let l = self.som.lattice();
         let w = self.som.prototypes();
-        if w.len() > WINNER_BALL_NODES || w.len() <= RIVALS {
+        if w.len() > WINNER_BALL_NODES {
             return Vec::new();
         }
         crate::parallel::install(|| {
@@ -842,11 +842,16 @@ impl LearnedConstraint {
                         .filter(|&u| l.chebyshev(o, u) > 1)
                         .map(|u| (sign_free_dist2(w[u], w[o]).sqrt(), u as u32))
                         .collect();
-                    d.select_nth_unstable_by(RIVALS - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                    d.truncate(RIVALS);
+                    if d.len() > RIVALS {
+                        d.select_nth_unstable_by(RIVALS - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                        d.truncate(RIVALS);
+                    }
                     d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                    // Rounded down, for the bound below.
-                    d.into_iter().map(|(x, u)| (u, (x * (1.0 - 1e-9) - 1e-12).max(0.0)))
+                    // Rounded down, for the bound below; a short list holds
+                    // every node beyond radius 1, so its padding is
+                    // infinitely far.
+                    let pad = RIVALS - d.len();
+                    d.into_iter().map(|(x, u)| (u, (x * (1.0 - 1e-9) - 1e-12).max(0.0))).chain(std::iter::repeat_n((u32::MAX, f64::INFINITY), pad))
                 })
                 .collect()
         })
@@ -2824,7 +2829,7 @@ mod tests {
         // whenever it holds, the true winner is the node or a lattice
         // neighbour; it holds more often than the ball alone.
         let data = cone_data(1500, 1.2);
-        for lattice in [Lattice::grid(12, 12), Lattice::cube(6, 6, 5)] {
+        for lattice in [Lattice::grid(12, 12), Lattice::cube(6, 6, 5), Lattice::grid(4, 4)] {
             let c = fitted(LearnedParams::default(), &data, lattice);
             let (mut held, mut ball, mut tried) = (0, 0, 0);
             for (i, q) in random_quats(4000, 13).into_iter().enumerate() {
@@ -2845,7 +2850,10 @@ mod tests {
                     }
                 }
             }
-            assert!(held > ball + tried / 50 && ball > tried / 10, "{lattice:?}: held {held}, by the ball {ball}, of {tried}");
+            // (The 4 x 4 map: short rival lists, padded; soundness only.)
+            if lattice.rows > 4 {
+                assert!(held > ball + tried / 50 && ball > tried / 10, "{lattice:?}: held {held}, by the ball {ball}, of {tried}");
+            }
         }
     }
 

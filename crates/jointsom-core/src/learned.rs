@@ -1397,9 +1397,38 @@ impl LearnedConstraint {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn tangents_avx512(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: &mut [f64]) {
+        self.parts_avx512(q, idx, buf, Some(norms));
+    }
+
+    /// The sign-aligned vector parts of `q* s` for the samples `idx` into
+    /// `buf`, bit for bit as the scalar product gives them (for the
+    /// inside test, which needs no log maps).
+    fn vector_parts(&self, q: Quat, idx: &[u32], buf: &mut [Vec3]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && idx.len() >= 4 {
+            // SAFETY: AVX-512F was detected (`simd`).
+            unsafe { self.parts_avx512(q, idx, buf, None) };
+            return;
+        }
+        let qc = q.conjugate();
+        for (v, &j) in buf.iter_mut().zip(idx) {
+            let r = qc * self.samples[j as usize];
+            *v = if r.w < 0.0 { -r.vector() } else { r.vector() };
+        }
+    }
+
+    /// [`Self::tangents_avx512`] (with `norms`) or the vector parts alone
+    /// (without).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn parts_avx512(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: Option<&mut [f64]>) {
         use std::arch::x86_64::*;
         let n = idx.len();
-        assert!(n <= K_MAX && buf.len() >= n && norms.len() >= n && idx.iter().all(|&j| (j as usize) < self.samples.len()));
+        assert!(n <= K_MAX && buf.len() >= n && norms.as_ref().is_none_or(|m| m.len() >= n) && idx.iter().all(|&j| (j as usize) < self.samples.len()));
         let qc = q.conjugate();
         let (ax, ay, az, aw) = (_mm512_set1_pd(qc.x), _mm512_set1_pd(qc.y), _mm512_set1_pd(qc.z), _mm512_set1_pd(qc.w));
         let sp = self.samples.as_ptr().cast::<f64>();
@@ -1439,6 +1468,12 @@ impl LearnedConstraint {
             }
             t += 8;
         }
+        let Some(norms) = norms else {
+            for i in 0..n {
+                buf[i] = Vec3::new(vx[i], vy[i], vz[i]);
+            }
+            return;
+        };
         let mut f = [0.0f64; K_MAX];
         log_factors_plain(&s[..n], &w[..n], &mut f[..n]);
         for i in 0..n {
@@ -2210,13 +2245,14 @@ impl LearnedConstraint {
         // its vector part of `q* s` (sign-aligned) times `angle / sin`,
         // at least 2. A min-norm point below 1e-12 therefore puts the
         // tangent hull within ~1e-12 of the origin, far inside `lim`.
-        let mut v = [Vec3::default(); K_MAX];
+        let mut idx = [0u32; K_MAX];
         let mut n = 0;
         for j in self.local(&near) {
-            let r = q.conjugate() * self.samples[j as usize];
-            v[n] = if r.w < 0.0 { -r.vector() } else { r.vector() };
+            idx[n] = j;
             n += 1;
         }
+        let mut v = [Vec3::default(); K_MAX];
+        self.vector_parts(q, &idx[..n], &mut v);
         if within(&v[..n], 1e-12) {
             return Test::Valid;
         }
@@ -2459,6 +2495,14 @@ mod tests {
                     for ((a, b), (t, &m)) in buf[..n].iter().zip(&want).zip(t.iter().zip(&norms)) {
                         assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits), "simd {}", c.simd);
                         assert_eq!([t.x, t.y, t.z, m].map(f64::to_bits), [b.x, b.y, b.z, b.norm()].map(f64::to_bits));
+                    }
+                    // The inside test's vector parts, as the product gives them.
+                    let mut parts = [Vec3::default(); K_MAX];
+                    c.vector_parts(q, &idx, &mut parts);
+                    for (v, &j) in parts.iter().zip(&idx) {
+                        let r = q.conjugate() * c.samples[j as usize];
+                        let want = if r.w < 0.0 { -r.vector() } else { r.vector() };
+                        assert_eq!([v.x, v.y, v.z].map(f64::to_bits), [want.x, want.y, want.z].map(f64::to_bits), "simd {}", c.simd);
                     }
                     seen += n;
                 }

@@ -36,6 +36,17 @@ def test_results_are_identical_for_any_thread_count(models):
     assert js.get_num_threads() >= 1
 
 
+def test_learned_batches_in_morton_order_answer_as_small_ones(models):
+    # Batches of 4096 rows and more are computed in Morton order of the
+    # rows (for cache reuse), smaller ones row by row: the answers must be
+    # the same bits either way, in the input order.
+    _, lc, q = models
+    chunks = [q[i:i + 1000] for i in range(0, len(q), 1000)]
+    for f in (lc.is_valid, lc.correct, lc.signed_distance, lc.hull_distance):
+        np.testing.assert_array_equal(f(q), np.concatenate([f(c) for c in chunks]))
+    assert 0.3 < lc.is_valid(q).mean() < 0.7
+
+
 def test_bad_thread_counts_are_refused():
     with pytest.raises(js.InvalidParameterError, match="n"):
         js.set_num_threads(-1)

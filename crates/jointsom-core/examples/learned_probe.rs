@@ -5,7 +5,9 @@
 //! `-- REPEATS valid|invalid|correct` times one kind of query alone (for
 //! profiling); `JOINTSOM_PROBE_DATA=train.bin,queries.bin` reads raw
 //! little-endian f64 `(x, y, z, w)` rows instead of the built-in spiral and
-//! sphere; `JOINTSOM_PROBE_REACH` sets the reach.
+//! sphere; `JOINTSOM_PROBE_REACH` sets the reach. `-- REPEATS batch`
+//! times 1,000,000 limb directions uniform over the sphere on all cores, row by row
+//! (`batch::map`) against the Morton-ordered batch (`correct_all`).
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{Quat, Vec3};
 use jointsom_core::som::{train, SignMode, SomParams};
@@ -60,6 +62,39 @@ fn main() {
     }
     let n = sphere.len();
     let reps = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(5usize);
+    if std::env::args().nth(2).as_deref() == Some("batch") {
+        // Shortest arcs to uniform limb directions (normalised Gaussian
+        // 3-vectors, Box-Muller on a fixed xorshift stream), as the
+        // benchmark's `sample_sphere`.
+        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut u = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let mut g = || (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos();
+        let q: Vec<Quat> = (0..1_000_000).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
+        let valid = lc.is_valid_all(&q).iter().filter(|&&v| v).count();
+        println!("{valid} of {} valid", q.len());
+        let mut t = vec![Vec::new(); 4];
+        for _ in 0..reps {
+            let mut time = |k: usize, f: &dyn Fn()| {
+                let s = Instant::now();
+                f();
+                t[k].push(q.len() as f64 / s.elapsed().as_secs_f64() / 1e6);
+            };
+            time(0, &|| drop(std::hint::black_box(jointsom_core::batch::map(&q, |r| lc.is_valid(*r)))));
+            time(1, &|| drop(std::hint::black_box(lc.is_valid_all(&q))));
+            time(2, &|| drop(std::hint::black_box(jointsom_core::batch::map(&q, |r| lc.correct(*r)))));
+            time(3, &|| drop(std::hint::black_box(lc.correct_all(&q))));
+        }
+        for (name, v) in ["is_valid, row order", "is_valid_all (Morton order)", "correct, row order", "correct_all (Morton order)"].iter().zip(&mut t) {
+            v.sort_by(f64::total_cmp);
+            println!("{name}: max {:.2} median {:.2} M/s", v[v.len() - 1], v[v.len() / 2]);
+        }
+        return;
+    }
     if let Some(mode) = std::env::args().nth(2) {
         let set: Vec<Quat> = sphere.iter().copied().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
         let t = Instant::now();

@@ -35,6 +35,91 @@ pub fn zip_map<T: Sync, S: Sync, U: Send>(
         .collect()
 }
 
+/// Batches below this many rows are mapped in their own order by
+/// [`map_coherent`] (sorting pays for itself only once neighbouring rows
+/// come close enough to share the data they read).
+const COHERENT_MIN: usize = 4096;
+
+/// Bits of [`morton_key`] that [`map_coherent`] orders rows by: 32^3
+/// cells, each about 0.06 wide in every coordinate.
+const COHERENT_BITS: u32 = 15;
+
+/// The most rows [`map_coherent`] orders together (2 MB of quaternions,
+/// within this machine's 4 MB L2 cache with the block's keys and results).
+const COHERENT_BLOCK: usize = 1 << 16;
+
+/// `v`'s low 10 bits moved to every third bit (bits 0, 3, ..., 27).
+fn spread3(v: u32) -> u32 {
+    let mut x = v & 0x3ff;
+    x = (x | x << 16) & 0x0300_00ff;
+    x = (x | x << 8) & 0x0300_f00f;
+    x = (x | x << 4) & 0x030c_30c3;
+    x = (x | x << 2) & 0x0924_9249;
+    x
+}
+
+/// A Morton (Z-order) key of the rotation `q`: the vector part of `q`
+/// with the sign that makes `w >= 0` (so `q` and `-q` share a key), each
+/// coordinate cut into 1024 cells of `[-1, 1]`, the three cell numbers'
+/// bits interleaved. Rotations with close keys are close.
+pub fn morton_key(q: &Quat) -> u32 {
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    // `as` saturates (and sends NaN to 0): any input gives some key.
+    let cell = |c: f64| (((s * c + 1.0) * 512.0) as u32).min(1023);
+    spread3(cell(q.x)) | spread3(cell(q.y)) << 1 | spread3(cell(q.z)) << 2
+}
+
+/// [`map`] over rotations, computed in the order of their [`morton_key`]
+/// and returned in the input order: for a function whose cost is mostly
+/// reading a large model (the learned constraint's samples, lists and
+/// nodes), neighbouring queries then read the same parts of it, which
+/// stay in cache. Each row's result still depends on its row alone, so
+/// the output is exactly [`map`]'s (for any thread count).
+///
+/// The rows are ordered within blocks of up to [`COHERENT_BLOCK`] rows
+/// (about four per thread for smaller batches): a permutation of the
+/// whole batch reads memory at random three times over (40 ns per row for
+/// a million), one within a block reads from cache.
+pub fn map_coherent<U: Send + Sync + Copy>(q: &[Quat], f: impl Fn(&Quat) -> U + Sync + Send) -> Vec<U> {
+    let n = q.len();
+    if n < COHERENT_MIN {
+        return map(q, f);
+    }
+    let block = n.div_ceil(4 * rayon::current_num_threads()).clamp(COHERENT_MIN, COHERENT_BLOCK);
+    q.par_chunks(block).flat_map_iter(|c| coherent_block(c, &f)).collect()
+}
+
+/// One block of [`map_coherent`]: a counting sort of the rows by the top
+/// [`COHERENT_BITS`] of their keys (rows of one cell stay in input order),
+/// `f` in that order, the results put back.
+fn coherent_block<U: Copy>(q: &[Quat], f: &impl Fn(&Quat) -> U) -> Vec<U> {
+    let shift = 30 - COHERENT_BITS;
+    let keys: Vec<u16> = q.iter().map(|r| (morton_key(r) >> shift) as u16).collect();
+    let mut start = vec![0u32; (1 << COHERENT_BITS) + 1];
+    for &k in &keys {
+        start[k as usize + 1] += 1;
+    }
+    for b in 0..1 << COHERENT_BITS {
+        start[b + 1] += start[b];
+    }
+    let mut order = vec![0u32; q.len()];
+    for (i, &k) in keys.iter().enumerate() {
+        let s = &mut start[k as usize];
+        order[*s as usize] = i as u32;
+        *s += 1;
+    }
+    // The rows gathered first and `f`'s results kept in that order, so
+    // that while `f` runs both are read and written in sequence (reading
+    // the block at random during `f` evicted the model from cache).
+    let sorted: Vec<Quat> = order.iter().map(|&i| q[i as usize]).collect();
+    let res: Vec<U> = sorted.iter().map(f).collect();
+    let mut out = res.clone();
+    for (&i, r) in order.iter().zip(&res) {
+        out[i as usize] = *r;
+    }
+    out
+}
+
 /// Hamilton products `a[i] * b[i]`.
 pub fn multiply(a: &[Quat], b: &[Quat]) -> Vec<Quat> {
     zip_map(a, b, |x, y| *x * *y)
@@ -125,6 +210,50 @@ mod tests {
             first_non_finite: q.iter().position(|r| !r.is_finite()),
             first_zero: q.iter().position(|r| r.x == 0.0 && r.y == 0.0 && r.z == 0.0 && r.w == 0.0),
             maybe_non_unit: q.iter().filter(|r| !(r.dot(**r).sqrt() - 1.0).abs().le(&tol)).count(),
+        }
+    }
+
+    #[test]
+    fn morton_keys_interleave_cells_and_ignore_the_sign() {
+        let q = |x: f64, y: f64, z: f64| {
+            let w = (1.0 - x * x - y * y - z * z).sqrt();
+            Quat::from_xyzw(x, y, z, w)
+        };
+        // Cell of -1 is 0, of 1 - 1/512 is 1023 (and 1 clamps there).
+        assert_eq!(morton_key(&q(-1.0, 0.0, 0.0)) & 0x0924_9249, 0);
+        let top = q(1.0, 0.0, 0.0);
+        assert_eq!(morton_key(&top) & 0x0924_9249, 0x0924_9249);
+        // x cell 1 (bit 0), y cell 1 (bit 1), z cell 2 (bit 5): y, z at
+        // cell 512 + ... would set high bits, so build from exact cells.
+        let c = |cell: f64| cell / 512.0 - 1.0 + 1e-6;
+        let k = morton_key(&Quat::from_xyzw(c(1.0), c(1.0), c(2.0), 0.5));
+        assert_eq!(k, 0b10_0011);
+        for r in [q(0.3, -0.2, 0.5), q(-0.7, 0.1, 0.1), Quat::from_xyzw(0.5, 0.5, 0.5, -0.5)] {
+            assert_eq!(morton_key(&r), morton_key(&-r));
+        }
+        // Non-finite input still gets a key.
+        let _ = morton_key(&Quat::from_xyzw(f64::NAN, f64::INFINITY, -f64::INFINITY, 1.0));
+    }
+
+    #[test]
+    fn map_coherent_is_map_for_any_size_and_thread_count() {
+        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for n in [0, 5, COHERENT_MIN - 1, COHERENT_MIN, 3 * COHERENT_MIN + 5] {
+            let q: Vec<Quat> = (0..n).map(|_| Quat::from_xyzw(next(), next(), next(), next())).collect();
+            let f = |r: &Quat| (r.x * 3.0 + r.y * r.z - r.w, r.x.to_bits() ^ r.w.to_bits());
+            let want = map(&q, f);
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let got = pool.install(|| map_coherent(&q, f));
+                assert_eq!(got.len(), n);
+                assert!(got.iter().zip(&want).all(|(a, b)| a.0.to_bits() == b.0.to_bits() && a.1 == b.1), "n = {n}, {threads} threads");
+            }
         }
     }
 

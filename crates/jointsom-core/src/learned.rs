@@ -2264,6 +2264,17 @@ impl LearnedConstraint {
         }
     }
 
+    /// [`Self::is_valid`] over many quaternions, in parallel (in Morton
+    /// order, see [`crate::batch::map_coherent`]; results in input order).
+    pub fn is_valid_all(&self, qs: &[Quat]) -> Vec<bool> {
+        crate::batch::map_coherent(qs, |q| self.is_valid(*q))
+    }
+
+    /// [`Self::correct`] over many quaternions, likewise.
+    pub fn correct_all(&self, qs: &[Quat]) -> Vec<Quat> {
+        crate::batch::map_coherent(qs, |q| self.correct(*q))
+    }
+
     /// The samples marked as lying on the learned boundary.
     pub fn boundary_samples(&self) -> &[Quat] {
         &self.boundary

@@ -288,19 +288,22 @@ fn vec3(v: [f64; 3]) -> Vec3 {
 /// `correct` (and `signed_distance` where the region has one).
 macro_rules! constraint_methods {
     ($ty:ident) => {
+        constraint_methods!($ty, map);
+    };
+    ($ty:ident, $map:ident) => {
         #[pymethods]
         impl $ty {
             fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = detach(py, || batch::map(q, |q| c.is_valid(*q)));
+                let r = detach(py, || batch::$map(q, |q| c.is_valid(*q)));
                 Ok(r.into_pyarray(py))
             }
 
             fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = detach(py, || batch::map(q, |q| c.correct(*q)));
+                let r = detach(py, || batch::$map(q, |q| c.correct(*q)));
                 Ok(quat_array(py, r))
             }
         }
@@ -309,12 +312,15 @@ macro_rules! constraint_methods {
 
 macro_rules! signed_distance_method {
     ($ty:ident) => {
+        signed_distance_method!($ty, map);
+    };
+    ($ty:ident, $map:ident) => {
         #[pymethods]
         impl $ty {
             fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
                 let q = quats(&q, "q")?;
                 let c = &self.inner;
-                let r = detach(py, || batch::map(q, |q| c.signed_distance(*q)));
+                let r = detach(py, || batch::$map(q, |q| c.signed_distance(*q)));
                 Ok(r.into_pyarray(py))
             }
         }
@@ -614,12 +620,14 @@ impl Learned {
     fn hull_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = quats(&q, "q")?;
         let c = &self.inner;
-        let r = detach(py, || batch::map(q, |q| c.hull_distance(*q)));
+        let r = detach(py, || batch::map_coherent(q, |q| c.hull_distance(*q)));
         Ok(r.into_pyarray(py))
     }
 }
-constraint_methods!(Learned);
-signed_distance_method!(Learned);
+// The learned constraint reads a large model per query: its batches run
+// in Morton order (`batch::map_coherent`), returned in the input order.
+constraint_methods!(Learned, map_coherent);
+signed_distance_method!(Learned, map_coherent);
 
 /// The random stream of a training run, for replaying it independently:
 /// (initial weights (n_nodes, 4), orders (n_epochs, n_patterns) uint32).

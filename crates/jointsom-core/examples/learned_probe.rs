@@ -5,7 +5,8 @@
 //! `-- REPEATS valid|invalid|correct` times one kind of query alone (for
 //! profiling); `JOINTSOM_PROBE_DATA=train.bin,queries.bin` reads raw
 //! little-endian f64 `(x, y, z, w)` rows instead of the built-in spiral and
-//! sphere; `JOINTSOM_PROBE_REACH` sets the reach. `-- REPEATS batch`
+//! sphere; `JOINTSOM_PROBE_REACH` sets the reach, `JOINTSOM_PROBE_K` the
+//! neighbours per hull. `-- REPEATS batch`
 //! times 1,000,000 limb directions uniform over the sphere on all cores, row by row
 //! (`batch::map`) against the Morton-ordered batch (`correct_all`).
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
@@ -32,6 +33,7 @@ fn main() {
         None => spiral_cap(5000, 90f64.to_radians()),
     };
     let reach = std::env::var("JOINTSOM_PROBE_REACH").ok().and_then(|r| r.parse().ok()).unwrap_or(4);
+    let k = std::env::var("JOINTSOM_PROBE_K").ok().and_then(|r| r.parse().ok()).unwrap_or(16);
     // JOINTSOM_PROBE_MODEL=protos.bin,owners.bin,rows,cols,layers,margin: a
     // map and owners dumped from Python (f64 rows, u32 owners).
     let lc = if let Ok(m) = std::env::var("JOINTSOM_PROBE_MODEL") {
@@ -42,11 +44,11 @@ fn main() {
         let lattice = jointsom_core::som::Lattice { rows: n(2), cols: n(3), layers: n(4) };
         let som = jointsom_core::som::Som::from_prototypes(lattice, &protos).unwrap();
         let margin: f64 = f[5].parse().unwrap();
-        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, margin, ..LearnedParams::default() }).unwrap()
+        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { k, reach, margin, ..LearnedParams::default() }).unwrap()
     } else {
         let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
         let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
-        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { reach, ..LearnedParams::default() }).unwrap()
+        LearnedConstraint::new(som, data.clone(), &owners, LearnedParams { k, reach, ..LearnedParams::default() }).unwrap()
     };
     let n = 20_000;
     let mut sphere: Vec<Quat> = (0..n)

@@ -558,6 +558,118 @@ unsafe fn store_top16(
     out.len = real.count_ones() as usize;
 }
 
+/// The running 32 nearest in registers: four vectors of 8 keys and four
+/// of 8 indices, ascending by `(key, index)` across them.
+#[cfg(target_arch = "x86_64")]
+type Top32 = ([std::arch::x86_64::__m512d; 4], [std::arch::x86_64::__m512i; 4]);
+
+/// The earlier and the later pair of `(a, ia)` and `(b, ib)`, per lane.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn min_max(
+    a: std::arch::x86_64::__m512d,
+    ia: std::arch::x86_64::__m512i,
+    b: std::arch::x86_64::__m512d,
+    ib: std::arch::x86_64::__m512i,
+) -> [(std::arch::x86_64::__m512d, std::arch::x86_64::__m512i); 2] {
+    use std::arch::x86_64::*;
+    let lt = lex_lt(a, ia, b, ib);
+    [
+        (_mm512_mask_blend_pd(lt, b, a), _mm512_mask_blend_epi64(lt, ib, ia)),
+        (_mm512_mask_blend_pd(lt, a, b), _mm512_mask_blend_epi64(lt, ia, ib)),
+    ]
+}
+
+/// A bitonic sequence of 8 pairs in one vector, sorted ascending (the
+/// last three stages of a bitonic sort).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn bitonic8(
+    k: std::arch::x86_64::__m512d,
+    i: std::arch::x86_64::__m512i,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    let p1 = _mm512_set_epi64(6, 7, 4, 5, 2, 3, 0, 1);
+    let p2 = _mm512_set_epi64(5, 4, 7, 6, 1, 0, 3, 2);
+    let p4 = _mm512_set_epi64(3, 2, 1, 0, 7, 6, 5, 4);
+    let (k, i) = exchange(k, i, p4, 0xF0);
+    let (k, i) = exchange(k, i, p2, 0xCC);
+    exchange(k, i, p1, 0xAA)
+}
+
+/// [`merge_block`] for the running 32 nearest: the block sorted, the
+/// smallest 8 of it and the last vector (an elementwise minimum against the
+/// block reversed, a bitonic sequence) sorted, then merged with the first
+/// 24 by a bitonic merge of 32 (the first 24 ascending, then those 8
+/// descending). The 8 largest of the 40 are dropped: none of the first 24
+/// can be among them (each has the last vector's 8 above it).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn merge_block32(top: Top32, kv: std::arch::x86_64::__m512d, iv: std::arch::x86_64::__m512i) -> Top32 {
+    use std::arch::x86_64::*;
+    let p1 = _mm512_set_epi64(6, 7, 4, 5, 2, 3, 0, 1);
+    let p2 = _mm512_set_epi64(5, 4, 7, 6, 1, 0, 3, 2);
+    let p4 = _mm512_set_epi64(3, 2, 1, 0, 7, 6, 5, 4);
+    let rev = _mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7);
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(2, 1));
+    let (kv, iv) = exchange(kv, iv, p2, wants_max(4, 2));
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(4, 1));
+    let (kv, iv) = exchange(kv, iv, p4, wants_max(8, 4));
+    let (kv, iv) = exchange(kv, iv, p2, wants_max(8, 2));
+    let (kv, iv) = exchange(kv, iv, p1, wants_max(8, 1));
+    let (rk, ri) = (_mm512_permutexvar_pd(rev, kv), _mm512_permutexvar_epi64(rev, iv));
+    let ([k0, k1, k2, k3], [i0, i1, i2, i3]) = top;
+    let [(mk, mi), _] = min_max(k3, i3, rk, ri);
+    let (mk, mi) = bitonic8(mk, mi);
+    let (mk, mi) = (_mm512_permutexvar_pd(rev, mk), _mm512_permutexvar_epi64(rev, mi));
+    let [(a0, j0), (a2, j2)] = min_max(k0, i0, k2, i2);
+    let [(a1, j1), (a3, j3)] = min_max(k1, i1, mk, mi);
+    let [(b0, h0), (b1, h1)] = min_max(a0, j0, a1, j1);
+    let [(b2, h2), (b3, h3)] = min_max(a2, j2, a3, j3);
+    let (c0, g0) = bitonic8(b0, h0);
+    let (c1, g1) = bitonic8(b1, h1);
+    let (c2, g2) = bitonic8(b2, h2);
+    let (c3, g3) = bitonic8(b3, h3);
+    ([c0, c1, c2, c3], [g0, g1, g2, g3])
+}
+
+/// The first 32 slots of `out` in registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn load_top32(out: &Nearest) -> Top32 {
+    use std::arch::x86_64::*;
+    let (kp, ip) = (out.keys.as_ptr(), out.index.as_ptr());
+    let k = |v: usize| _mm512_loadu_pd(kp.add(8 * v));
+    let i = |v: usize| _mm512_cvtepu32_epi64(_mm256_loadu_si256(ip.add(8 * v).cast()));
+    ([k(0), k(1), k(2), k(3)], [i(0), i(1), i(2), i(3)])
+}
+
+/// [`load_top32`] back, as [`store_top16`] does (`k <= 32`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_top32(out: &mut Nearest, k: usize, top: Top32) {
+    use std::arch::x86_64::*;
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let none = _mm512_set1_epi64(i64::from(u32::MAX));
+    let dead = !((1u64 << k) - 1);
+    let (kp, ip) = (out.keys.as_mut_ptr(), out.index.as_mut_ptr());
+    let mut real = 0;
+    for v in 0..4 {
+        let d = (dead >> (8 * v)) as u8;
+        let kv = _mm512_mask_blend_pd(d, top.0[v], inf);
+        let iv = _mm512_mask_blend_epi64(d, top.1[v], none);
+        _mm512_storeu_pd(kp.add(8 * v), kv);
+        _mm256_storeu_si256(ip.add(8 * v).cast(), _mm512_cvtepi64_epi32(iv));
+        real += _mm512_cmp_pd_mask::<_CMP_LT_OQ>(kv, inf).count_ones() as usize;
+    }
+    out.len = real;
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -1081,10 +1193,16 @@ impl LearnedConstraint {
         let nb = len.div_ceil(8);
         let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
         #[cfg(target_arch = "x86_64")]
-        if self.simd && k <= 16 {
+        if self.simd && k <= 32 {
             if let Some(a) = allowed.filter(|&a| spans[0] <= a) {
                 // SAFETY: AVX-512F was detected (`simd`).
-                return unsafe { self.list_scan16_avx512(q, qq, d, p, a, out) };
+                return unsafe {
+                    if k <= 16 {
+                        self.list_scan16_avx512(q, qq, d, p, a, out)
+                    } else {
+                        self.list_scan32_avx512(q, qq, d, p, a, out)
+                    }
+                };
             }
         }
         let base = p as usize * len;
@@ -1174,6 +1292,74 @@ impl LearnedConstraint {
             t += 8;
         }
         store_top16(out, k, lo, ilo, hi, ihi);
+        done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
+    }
+
+    /// [`Self::list_scan16_avx512`] for `16 < k <= 32` (the running 32
+    /// nearest in four vectors, [`merge_block32`]).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn list_scan32_avx512(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let room = 1e-14 * qq.max(1.0);
+        let k = self.params.k.min(K_MAX);
+        debug_assert!((17..=32).contains(&k));
+        let len = self.lists.len;
+        let base = p as usize * len;
+        let idx = &self.lists.index[base..base + len];
+        let rad = &self.lists.chord[base..base + len];
+        let nb = len.div_ceil(8);
+        let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
+        let sp = self.samples.as_ptr().cast::<f64>();
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let mut top = load_top32(out);
+        let kv_at = (k - 1) / 8;
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let none = _mm512_set1_epi64(i64::from(u32::MAX));
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let four = _mm256_set1_epi32(4);
+        let beyond = |r: f32, worst: f64| {
+            let lo = f64::from(r) - d;
+            worst.is_finite() && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * worst).max(0.0) + 1e3 * room
+        };
+        let (mut done, mut partial) = (false, false);
+        let mut t = 0;
+        while t < len {
+            let worst = _mm512_permutexvar_pd(kth, top.0[kv_at]);
+            if beyond(rad[t], _mm_cvtsd_f64(_mm512_castpd512_pd128(worst))) {
+                done = true;
+                break;
+            }
+            if spans[t / 8] > allowed {
+                // This block may hold samples that are not candidates.
+                partial = true;
+                break;
+            }
+            let lanes: u8 = if len - t >= 8 { 0xFF } else { (1u8 << (len - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= len.
+            let ij = _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(u16::from(lanes), idx.as_ptr().add(t).cast()));
+            let at = _mm256_mullo_epi32(ij, four);
+            let zero = _mm512_setzero_pd();
+            // SAFETY: indices are below the sample count (rows of 4 f64).
+            let g = |c: usize| _mm512_mask_i32gather_pd::<8>(zero, lanes, at, sp.add(c));
+            let dd = _mm512_add_pd(
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, g(0)), _mm512_mul_pd(qy, g(1))), _mm512_mul_pd(qz, g(2))),
+                _mm512_mul_pd(qw, g(3)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(dd), sign));
+            let m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            if m != 0 {
+                let iv = _mm512_cvtepu32_epi64(ij);
+                let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
+                top = merge_block32(top, kv, iv);
+            }
+            t += 8;
+        }
+        store_top32(out, k, top);
         done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
     }
 
@@ -1693,6 +1879,57 @@ impl LearnedConstraint {
         store_top16(out, k, lo, ilo, hi, ihi);
     }
 
+    /// [`Self::scan_run16_avx512`] for `16 < k <= 32`: the running 32
+    /// nearest in four vectors, blocks merged by [`merge_block32`] (the same
+    /// set and order as [`offer`], tested against the plain definition).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn scan_run32_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+        use std::arch::x86_64::*;
+        debug_assert!((17..=32).contains(&k));
+        let b = &self.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let mut top = load_top32(out);
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let none = _mm512_set1_epi64(i64::from(u32::MAX));
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let kv_at = (k - 1) / 8;
+        let skipv = skip.map(|j| _mm512_set1_epi64(i64::from(j)));
+        let mut t = o;
+        while t < end {
+            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+            let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
+            let d = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
+                    _mm512_mul_pd(qz, ld(&b.z)),
+                ),
+                _mm512_mul_pd(qw, ld(&b.w)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+            let worst = _mm512_permutexvar_pd(kth, top.0[kv_at]);
+            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            if m != 0 {
+                // SAFETY: as for the loads above (8 lanes of u32).
+                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
+                    u16::from(lanes),
+                    b.index.as_ptr().add(t).cast(),
+                )));
+                if let Some(sv) = skipv {
+                    m &= !_mm512_cmpeq_epi64_mask(iv, sv);
+                }
+                if m != 0 {
+                    top = merge_block32(top, _mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
+                }
+            }
+            t += 8;
+        }
+        store_top32(out, k, top);
+    }
+
     /// The `k` candidates (samples of the winner's lattice neighbourhood)
     /// with the largest `|q.s|`, ties to the lower sample index, ascending
     /// by `(-|q.s|, index)`.
@@ -1893,6 +2130,8 @@ impl LearnedConstraint {
                 unsafe {
                     if k <= 16 {
                         self.scan_run16_avx512(q, o, end, k, skip, out);
+                    } else if k <= 32 {
+                        self.scan_run32_avx512(q, o, end, k, skip, out);
                     } else {
                         self.scan_run_avx512(q, o, end, k, skip, out);
                     }
@@ -1926,6 +2165,8 @@ impl LearnedConstraint {
             unsafe {
                 if k <= 16 {
                     self.scan_run16_avx512(q, o, end, k, skip, out);
+                } else if k <= 32 {
+                    self.scan_run32_avx512(q, o, end, k, skip, out);
                 } else {
                     self.scan_run_avx512(q, o, end, k, skip, out);
                 }
@@ -2756,7 +2997,7 @@ mod tests {
         // Odd lattice sides leave partial blocks of nodes (the 3-D box scan
         // goes through them); reaches 2 and 3 clip boxes differently.
         for (lattice, ks, reach) in [
-            (Lattice::grid(12, 12), [1usize, 5, 16, 17, 40], 4),
+            (Lattice::grid(12, 12), [1usize, 5, 16, 32, 40], 4),
             (Lattice::cube(5, 5, 4), [3, 8, 16, 24, 64], 4),
             (Lattice::cube(5, 3, 7), [1, 7, 16, 20, 33], 2),
             (Lattice::cube(4, 7, 3), [2, 9, 16, 18, 30], 3),

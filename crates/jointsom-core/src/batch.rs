@@ -40,9 +40,10 @@ pub fn zip_map<T: Sync, S: Sync, U: Send>(
 /// come close enough to share the data they read).
 const COHERENT_MIN: usize = 4096;
 
-/// Bits of [`morton_key`] that [`map_coherent`] orders rows by: 32^3
-/// cells, each about 0.06 wide in every coordinate.
-const COHERENT_BITS: u32 = 15;
+/// Bits of [`morton_key`] that [`map_coherent`] orders rows by: 16^3
+/// cells, each 0.125 wide in every coordinate (as fast as 32^3 on the
+/// benchmark, and a histogram that fits in L1).
+const COHERENT_BITS: u32 = 12;
 
 /// The most rows [`map_coherent`] orders together (2 MB of quaternions,
 /// within this machine's 4 MB L2 cache with the block's keys and results).
@@ -79,23 +80,52 @@ pub fn morton_key(q: &Quat) -> u32 {
 /// The rows are ordered within blocks of up to [`COHERENT_BLOCK`] rows
 /// (about four per thread for smaller batches): a permutation of the
 /// whole batch reads memory at random three times over (40 ns per row for
-/// a million), one within a block reads from cache.
-pub fn map_coherent<U: Send + Sync + Copy>(q: &[Quat], f: impl Fn(&Quat) -> U + Sync + Send) -> Vec<U> {
+/// a million), one within a block reads from cache. Rows that are already
+/// in order (`already_coherent`: consecutive rows mostly close, as a
+/// recording's frames are) are mapped as they come.
+pub fn map_coherent<U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&Quat) -> U + Sync + Send) -> Vec<U> {
     let n = q.len();
     if n < COHERENT_MIN {
         return map(q, f);
     }
+    if already_coherent(q) {
+        return map(q, f);
+    }
     let block = n.div_ceil(4 * rayon::current_num_threads()).clamp(COHERENT_MIN, COHERENT_BLOCK);
-    q.par_chunks(block).flat_map_iter(|c| coherent_block(c, &f)).collect()
+    let mut out = vec![U::default(); n];
+    out.par_chunks_mut(block).zip(q.par_chunks(block)).for_each(|(o, c)| coherent_block(c, &f, o));
+    out
 }
 
-/// One block of [`map_coherent`]: a counting sort of the rows by the top
-/// [`COHERENT_BITS`] of their keys (rows of one cell stay in input order),
-/// `f` in that order, the results put back.
-fn coherent_block<U: Copy>(q: &[Quat], f: &impl Fn(&Quat) -> U) -> Vec<U> {
+/// Whether the rows are already in a cache-friendly order (a recording's
+/// frames, say), so that sorting them would only cost time (10-30 ns a
+/// row): at least half of the consecutive pairs in 64 runs of 64 rows,
+/// spread over the batch, lie in the same cell of [`COHERENT_BITS`].
+fn already_coherent(q: &[Quat]) -> bool {
+    const RUNS: usize = 64;
+    const RUN: usize = 64;
+    let shift = 30 - COHERENT_BITS;
+    let cell = |r: &Quat| morton_key(r) >> shift;
+    let step = (q.len() / RUNS).max(RUN);
+    let (mut same, mut pairs) = (0, 0);
+    for run in q.chunks(step).map(|c| &c[..c.len().min(RUN)]) {
+        for w in run.windows(2) {
+            same += usize::from(cell(&w[0]) == cell(&w[1]));
+            pairs += 1;
+        }
+    }
+    2 * same >= pairs
+}
+
+/// One block of [`map_coherent`] into `out`: a counting sort of the rows
+/// by the top [`COHERENT_BITS`] of their keys (rows of one cell stay in
+/// input order), the rows gathered in that order, `f` on them, the results
+/// put back in place. (`f` reads and writes in sequence: reading the block
+/// at random while `f` ran evicted the model from cache.)
+fn coherent_block<U: Copy>(q: &[Quat], f: &impl Fn(&Quat) -> U, out: &mut [U]) {
     let shift = 30 - COHERENT_BITS;
     let keys: Vec<u16> = q.iter().map(|r| (morton_key(r) >> shift) as u16).collect();
-    let mut start = vec![0u32; (1 << COHERENT_BITS) + 1];
+    let mut start = [0u32; (1 << COHERENT_BITS) + 1];
     for &k in &keys {
         start[k as usize + 1] += 1;
     }
@@ -108,16 +138,11 @@ fn coherent_block<U: Copy>(q: &[Quat], f: &impl Fn(&Quat) -> U) -> Vec<U> {
         order[*s as usize] = i as u32;
         *s += 1;
     }
-    // The rows gathered first and `f`'s results kept in that order, so
-    // that while `f` runs both are read and written in sequence (reading
-    // the block at random during `f` evicted the model from cache).
     let sorted: Vec<Quat> = order.iter().map(|&i| q[i as usize]).collect();
     let res: Vec<U> = sorted.iter().map(f).collect();
-    let mut out = res.clone();
     for (&i, r) in order.iter().zip(&res) {
         out[i as usize] = *r;
     }
-    out
 }
 
 /// Hamilton products `a[i] * b[i]`.
@@ -233,6 +258,27 @@ mod tests {
         }
         // Non-finite input still gets a key.
         let _ = morton_key(&Quat::from_xyzw(f64::NAN, f64::INFINITY, -f64::INFINITY, 1.0));
+    }
+
+    #[test]
+    fn recordings_count_as_ordered_and_random_rows_do_not() {
+        // A slow turn (0.01 rad a frame, about a 120 Hz recording of a
+        // brisk motion) against the same frames shuffled.
+        let axis = crate::quat::Vec3::new(0.3, -0.5, 0.8).try_normalize().unwrap();
+        let frames: Vec<Quat> = (0..20_000).map(|i| Quat::from_axis_angle(axis, 0.01 * i as f64)).collect();
+        assert!(already_coherent(&frames));
+        let mut shuffled = frames.clone();
+        let mut s = 0x2545_f491_4f6c_dd1d_u64;
+        for i in (1..shuffled.len()).rev() {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            shuffled.swap(i, (s % (i as u64 + 1)) as usize);
+        }
+        assert!(!already_coherent(&shuffled));
+        let f = |r: &Quat| r.x.to_bits() ^ r.y.to_bits().rotate_left(7);
+        assert_eq!(map_coherent(&frames, f), map(&frames, f));
+        assert_eq!(map_coherent(&shuffled, f), map(&shuffled, f));
     }
 
     #[test]

@@ -670,6 +670,236 @@ unsafe fn store_top32(out: &mut Nearest, k: usize, top: Top32) {
     out.len = real;
 }
 
+/// The running `k` nearest of a neighbour scan: offered runs of samples
+/// (by node), asked for the current `k`-th key (a bound that only falls).
+#[cfg(target_arch = "x86_64")]
+trait Running {
+    /// Offers samples `o..end` (by node).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>);
+    /// At least the final `k`-th key (+inf while fewer are held).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn worst(&self, k: usize) -> f64;
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Running for Nearest {
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
+        if k <= 16 {
+            c.scan_run16_avx512(q, o, end, k, skip, self);
+        } else if k <= 32 {
+            c.scan_run32_avx512(q, o, end, k, skip, self);
+        } else {
+            c.scan_run_avx512(q, o, end, k, skip, self);
+        }
+    }
+
+    unsafe fn worst(&self, k: usize) -> f64 {
+        Nearest::worst(self, k)
+    }
+}
+
+/// The running 16 nearest in registers for a scan of many short runs (a
+/// 3-D box's nodes hold a few samples each): the keys of each run's
+/// samples at or below the current `k`-th are packed into a buffer and
+/// merged 8 at a time (one [`merge_block`] per 8 entries instead of per
+/// node; the registers are loaded and stored once per scan). The same set
+/// and order: the merges keep the smallest `(key, index)` pairs whatever
+/// their order, and the filter's bound (the merged entries' `k`-th) is at
+/// least the final one.
+#[cfg(target_arch = "x86_64")]
+struct Packed16 {
+    lo: std::arch::x86_64::__m512d,
+    ilo: std::arch::x86_64::__m512i,
+    hi: std::arch::x86_64::__m512d,
+    ihi: std::arch::x86_64::__m512i,
+    keys: [f64; 16],
+    index: [u64; 16],
+    pending: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Packed16 {
+    #[target_feature(enable = "avx512f")]
+    unsafe fn new(out: &Nearest) -> Self {
+        let (lo, ilo, hi, ihi) = load_top16(out);
+        Packed16 { lo, ilo, hi, ihi, keys: [f64::INFINITY; 16], index: [u64::from(u32::MAX); 16], pending: 0 }
+    }
+
+    /// Merges what is pending and writes the `k` nearest to `out`.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn finish(mut self, out: &mut Nearest, k: usize) {
+        use std::arch::x86_64::*;
+        if self.pending > 0 {
+            let real = ((1u32 << self.pending) - 1) as u8;
+            let kv = _mm512_mask_blend_pd(real, _mm512_set1_pd(f64::INFINITY), _mm512_loadu_pd(self.keys.as_ptr()));
+            let iv = _mm512_mask_blend_epi64(real, _mm512_set1_epi64(i64::from(u32::MAX)), _mm512_loadu_si512(self.index.as_ptr().cast()));
+            (self.lo, self.ilo, self.hi, self.ihi) = merge_block(self.lo, self.ilo, self.hi, self.ihi, kv, iv);
+        }
+        store_top16(out, k, self.lo, self.ilo, self.hi, self.ihi);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Running for Packed16 {
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
+        use std::arch::x86_64::*;
+        debug_assert!((1..=16).contains(&k));
+        let b = &c.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let mut t = o;
+        while t < end {
+            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+            let ld = |v: &[f64]| _mm512_maskz_loadu_pd(lanes, v.as_ptr().add(t));
+            let d = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
+                    _mm512_mul_pd(qz, ld(&b.z)),
+                ),
+                _mm512_mul_pd(qw, ld(&b.w)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+            let worst = _mm512_permutexvar_pd(kth, if k > 8 { self.hi } else { self.lo });
+            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            if m != 0 {
+                // SAFETY: as for the loads above (8 lanes of u32).
+                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
+                    u16::from(lanes),
+                    b.index.as_ptr().add(t).cast(),
+                )));
+                if let Some(j) = skip {
+                    m &= !_mm512_cmpeq_epi64_mask(iv, _mm512_set1_epi64(i64::from(j)));
+                }
+                // SAFETY: pending <= 7 before the stores, so at most 15
+                // slots of 16 are written.
+                _mm512_mask_compressstoreu_pd(self.keys.as_mut_ptr().add(self.pending).cast(), m, key);
+                _mm512_mask_compressstoreu_epi64(self.index.as_mut_ptr().add(self.pending).cast(), m, iv);
+                self.pending += m.count_ones() as usize;
+                if self.pending >= 8 {
+                    let kv = _mm512_loadu_pd(self.keys.as_ptr());
+                    let iv = _mm512_loadu_si512(self.index.as_ptr().cast());
+                    (self.lo, self.ilo, self.hi, self.ihi) = merge_block(self.lo, self.ilo, self.hi, self.ihi, kv, iv);
+                    _mm512_storeu_pd(self.keys.as_mut_ptr(), _mm512_loadu_pd(self.keys.as_ptr().add(8)));
+                    _mm512_storeu_si512(self.index.as_mut_ptr().cast(), _mm512_loadu_si512(self.index.as_ptr().add(8).cast()));
+                    self.pending -= 8;
+                }
+            }
+            t += 8;
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn worst(&self, k: usize) -> f64 {
+        use std::arch::x86_64::*;
+        let v = _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), if k > 8 { self.hi } else { self.lo });
+        _mm_cvtsd_f64(_mm512_castpd512_pd128(v))
+    }
+}
+
+/// [`Packed16`] for `16 < k <= 32` (the registers of [`Top32`],
+/// [`merge_block32`]).
+#[cfg(target_arch = "x86_64")]
+struct Packed32 {
+    top: Top32,
+    keys: [f64; 16],
+    index: [u64; 16],
+    pending: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Packed32 {
+    #[target_feature(enable = "avx512f")]
+    unsafe fn new(out: &Nearest) -> Self {
+        Packed32 { top: load_top32(out), keys: [f64::INFINITY; 16], index: [u64::from(u32::MAX); 16], pending: 0 }
+    }
+
+    /// Merges what is pending and writes the `k` nearest to `out`.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn finish(mut self, out: &mut Nearest, k: usize) {
+        use std::arch::x86_64::*;
+        if self.pending > 0 {
+            let real = ((1u32 << self.pending) - 1) as u8;
+            let kv = _mm512_mask_blend_pd(real, _mm512_set1_pd(f64::INFINITY), _mm512_loadu_pd(self.keys.as_ptr()));
+            let iv = _mm512_mask_blend_epi64(real, _mm512_set1_epi64(i64::from(u32::MAX)), _mm512_loadu_si512(self.index.as_ptr().cast()));
+            self.top = merge_block32(self.top, kv, iv);
+        }
+        store_top32(out, k, self.top);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Running for Packed32 {
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
+        use std::arch::x86_64::*;
+        debug_assert!((17..=32).contains(&k));
+        let b = &c.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
+        let mut t = o;
+        while t < end {
+            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+            let ld = |v: &[f64]| _mm512_maskz_loadu_pd(lanes, v.as_ptr().add(t));
+            let d = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
+                    _mm512_mul_pd(qz, ld(&b.z)),
+                ),
+                _mm512_mul_pd(qw, ld(&b.w)),
+            );
+            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+            let worst = _mm512_permutexvar_pd(kth, self.top.0[(k - 1) / 8]);
+            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            if m != 0 {
+                // SAFETY: as for the loads above (8 lanes of u32).
+                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
+                    u16::from(lanes),
+                    b.index.as_ptr().add(t).cast(),
+                )));
+                if let Some(j) = skip {
+                    m &= !_mm512_cmpeq_epi64_mask(iv, _mm512_set1_epi64(i64::from(j)));
+                }
+                // SAFETY: pending <= 7 before the stores, so at most 15
+                // slots of 16 are written.
+                _mm512_mask_compressstoreu_pd(self.keys.as_mut_ptr().add(self.pending).cast(), m, key);
+                _mm512_mask_compressstoreu_epi64(self.index.as_mut_ptr().add(self.pending).cast(), m, iv);
+                self.pending += m.count_ones() as usize;
+                if self.pending >= 8 {
+                    let kv = _mm512_loadu_pd(self.keys.as_ptr());
+                    let iv = _mm512_loadu_si512(self.index.as_ptr().cast());
+                    self.top = merge_block32(self.top, kv, iv);
+                    _mm512_storeu_pd(self.keys.as_mut_ptr(), _mm512_loadu_pd(self.keys.as_ptr().add(8)));
+                    _mm512_storeu_si512(self.index.as_mut_ptr().cast(), _mm512_loadu_si512(self.index.as_ptr().add(8).cast()));
+                    self.pending -= 8;
+                }
+            }
+            t += 8;
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn worst(&self, k: usize) -> f64 {
+        use std::arch::x86_64::*;
+        let v = _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), self.top.0[(k - 1) / 8]);
+        _mm_cvtsd_f64(_mm512_castpd512_pd128(v))
+    }
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -2155,23 +2385,34 @@ impl LearnedConstraint {
     #[target_feature(enable = "avx512f")]
     unsafe fn scan_box_tiled_avx512(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
         let k = self.params.k.min(K_MAX);
+        if k <= 16 {
+            let mut acc = Packed16::new(out);
+            self.scan_box_tiled_with(q, win, skip, &mut acc);
+            acc.finish(out, k);
+        } else if k <= 32 {
+            let mut acc = Packed32::new(out);
+            self.scan_box_tiled_with(q, win, skip, &mut acc);
+            acc.finish(out, k);
+        } else {
+            self.scan_box_tiled_with(q, win, skip, out);
+        }
+    }
+
+    /// [`Self::scan_box_tiled_avx512`] into any [`Running`] nearest.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scan_box_tiled_with<A: Running>(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut A) {
+        let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
         let l = self.som.lattice();
         let (r0, c0, l0) = l.coords(win);
         let reach = self.params.reach;
         let span = |c: usize, r: usize, n: usize| (c.saturating_sub(r), (c + r).min(n - 1));
-        let scan = |out: &mut Nearest, o: usize, end: usize| {
-            // SAFETY: AVX-512F (this function's).
-            unsafe {
-                if k <= 16 {
-                    self.scan_run16_avx512(q, o, end, k, skip, out);
-                } else if k <= 32 {
-                    self.scan_run32_avx512(q, o, end, k, skip, out);
-                } else {
-                    self.scan_run_avx512(q, o, end, k, skip, out);
-                }
-            }
-        };
+        // SAFETY: AVX-512F (this function's).
+        let scan = |out: &mut A, o: usize, end: usize| unsafe { out.run(self, q, o, end, k, skip) };
         let (ia, ib) = span(c0, 1, l.cols);
         let (ra, rb) = span(r0, 1, l.rows);
         let (la, lb) = span(l0, 1, l.layers);
@@ -2186,8 +2427,9 @@ impl LearnedConstraint {
         let (bca, bcb) = span(c0, reach, l.cols);
         let (bla, blb) = span(l0, reach, l.layers);
         let mut cache = (f64::NAN, f64::INFINITY);
-        let mut radius = |out: &Nearest| {
-            let key = out.worst(k);
+        let mut radius = |out: &A| {
+            // SAFETY: AVX-512F (this function's).
+            let key = unsafe { out.worst(k) };
             if key.to_bits() != cache.0.to_bits() {
                 cache = (key, mask_radius(qq, key));
             }

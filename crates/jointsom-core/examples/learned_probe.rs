@@ -7,7 +7,8 @@
 //! little-endian f64 `(x, y, z, w)` rows instead of the built-in spiral and
 //! sphere; `JOINTSOM_PROBE_REACH` sets the reach, `JOINTSOM_PROBE_K` the
 //! neighbours per hull. `-- REPEATS batch`
-//! times 1,000,000 limb directions uniform over the sphere on all cores, row by row
+//! times 1,000,000 (`JOINTSOM_PROBE_BATCH`) limb directions uniform over
+//! the sphere on all cores, row by row
 //! (`batch::map`) against the Morton-ordered batch (`correct_all`).
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{Quat, Vec3};
@@ -76,7 +77,8 @@ fn main() {
             ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
         };
         let mut g = || (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos();
-        let q: Vec<Quat> = (0..1_000_000).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
+        let n: usize = std::env::var("JOINTSOM_PROBE_BATCH").ok().and_then(|v| v.parse().ok()).unwrap_or(1_000_000);
+        let q: Vec<Quat> = (0..n).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
         let valid = lc.is_valid_all(&q).iter().filter(|&&v| v).count();
         println!("{valid} of {} valid", q.len());
         let mut t = vec![Vec::new(); 4];

@@ -670,6 +670,106 @@ unsafe fn store_top32(out: &mut Nearest, k: usize, top: Top32) {
     out.len = real;
 }
 
+/// The running 16 or 32 nearest held in registers (ascending by `(key,
+/// index)`), for the scans that merge blocks of 8 into them.
+#[cfg(target_arch = "x86_64")]
+trait RegTop: Copy {
+    /// The most entries held.
+    const LEN: usize;
+    /// The first `LEN` slots of `out`.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn load(out: &Nearest) -> Self;
+    /// A block of 8 pairs merged in (lanes not offered: `(+inf, u32::MAX)`).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn merge(self, kv: std::arch::x86_64::__m512d, iv: std::arch::x86_64::__m512i) -> Self;
+    /// The `k`-th key (+inf until `k` are held) in every lane.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn kth(&self, k: usize) -> std::arch::x86_64::__m512d;
+    /// Back into `out`: the first `k` kept, `len` set.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    unsafe fn store(self, out: &mut Nearest, k: usize);
+}
+
+/// Two vectors of keys and two of indices: [`merge_block`].
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Top16(std::arch::x86_64::__m512d, std::arch::x86_64::__m512i, std::arch::x86_64::__m512d, std::arch::x86_64::__m512i);
+
+#[cfg(target_arch = "x86_64")]
+impl RegTop for Top16 {
+    const LEN: usize = 16;
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn load(out: &Nearest) -> Self {
+        let (lo, ilo, hi, ihi) = load_top16(out);
+        Top16(lo, ilo, hi, ihi)
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn merge(self, kv: std::arch::x86_64::__m512d, iv: std::arch::x86_64::__m512i) -> Self {
+        let (lo, ilo, hi, ihi) = merge_block(self.0, self.1, self.2, self.3, kv, iv);
+        Top16(lo, ilo, hi, ihi)
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn kth(&self, k: usize) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), if k > 8 { self.2 } else { self.0 })
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn store(self, out: &mut Nearest, k: usize) {
+        store_top16(out, k, self.0, self.1, self.2, self.3);
+    }
+}
+
+/// Four vectors of keys and four of indices: [`merge_block32`].
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Regs32(Top32);
+
+#[cfg(target_arch = "x86_64")]
+impl RegTop for Regs32 {
+    const LEN: usize = 32;
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn load(out: &Nearest) -> Self {
+        Regs32(load_top32(out))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn merge(self, kv: std::arch::x86_64::__m512d, iv: std::arch::x86_64::__m512i) -> Self {
+        Regs32(merge_block32(self.0, kv, iv))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn kth(&self, k: usize) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), self.0 .0[(k - 1) / 8])
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn store(self, out: &mut Nearest, k: usize) {
+        store_top32(out, k, self.0);
+    }
+}
+
 /// The running `k` nearest of a neighbour scan: offered runs of samples
 /// (by node), asked for the current `k`-th key (a bound that only falls).
 #[cfg(target_arch = "x86_64")]
@@ -691,9 +791,9 @@ impl Running for Nearest {
     #[target_feature(enable = "avx512f")]
     unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
         if k <= 16 {
-            c.scan_run16_avx512(q, o, end, k, skip, self);
+            c.scan_run_reg_avx512::<Top16>(q, o, end, k, skip, self);
         } else if k <= 32 {
-            c.scan_run32_avx512(q, o, end, k, skip, self);
+            c.scan_run_reg_avx512::<Regs32>(q, o, end, k, skip, self);
         } else {
             c.scan_run_avx512(q, o, end, k, skip, self);
         }
@@ -704,31 +804,27 @@ impl Running for Nearest {
     }
 }
 
-/// The running 16 nearest in registers for a scan of many short runs (a
-/// 3-D box's nodes hold a few samples each): the keys of each run's
-/// samples at or below the current `k`-th are packed into a buffer and
-/// merged 8 at a time (one [`merge_block`] per 8 entries instead of per
-/// node; the registers are loaded and stored once per scan). The same set
-/// and order: the merges keep the smallest `(key, index)` pairs whatever
-/// their order, and the filter's bound (the merged entries' `k`-th) is at
-/// least the final one.
+/// The running nearest in registers ([`RegTop`]) for a scan of many short
+/// runs (a 3-D box's nodes hold a few samples each): the keys of each
+/// run's samples at or below the current `k`-th are packed into a buffer
+/// and merged 8 at a time (one merge per 8 entries instead of per node;
+/// the registers are loaded and stored once per scan). The same set and
+/// order: the merges keep the smallest `(key, index)` pairs whatever their
+/// order, and the filter's bound (the merged entries' `k`-th) is at least
+/// the final one.
 #[cfg(target_arch = "x86_64")]
-struct Packed16 {
-    lo: std::arch::x86_64::__m512d,
-    ilo: std::arch::x86_64::__m512i,
-    hi: std::arch::x86_64::__m512d,
-    ihi: std::arch::x86_64::__m512i,
+struct Packed<T: RegTop> {
+    top: T,
     keys: [f64; 16],
     index: [u64; 16],
     pending: usize,
 }
 
 #[cfg(target_arch = "x86_64")]
-impl Packed16 {
+impl<T: RegTop> Packed<T> {
     #[target_feature(enable = "avx512f")]
     unsafe fn new(out: &Nearest) -> Self {
-        let (lo, ilo, hi, ihi) = load_top16(out);
-        Packed16 { lo, ilo, hi, ihi, keys: [f64::INFINITY; 16], index: [u64::from(u32::MAX); 16], pending: 0 }
+        Packed { top: T::load(out), keys: [f64::INFINITY; 16], index: [u64::from(u32::MAX); 16], pending: 0 }
     }
 
     /// Merges what is pending and writes the `k` nearest to `out`.
@@ -739,23 +835,22 @@ impl Packed16 {
             let real = ((1u32 << self.pending) - 1) as u8;
             let kv = _mm512_mask_blend_pd(real, _mm512_set1_pd(f64::INFINITY), _mm512_loadu_pd(self.keys.as_ptr()));
             let iv = _mm512_mask_blend_epi64(real, _mm512_set1_epi64(i64::from(u32::MAX)), _mm512_loadu_si512(self.index.as_ptr().cast()));
-            (self.lo, self.ilo, self.hi, self.ihi) = merge_block(self.lo, self.ilo, self.hi, self.ihi, kv, iv);
+            self.top = self.top.merge(kv, iv);
         }
-        store_top16(out, k, self.lo, self.ilo, self.hi, self.ihi);
+        self.top.store(out, k);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-impl Running for Packed16 {
+impl<T: RegTop> Running for Packed<T> {
     #[target_feature(enable = "avx512f")]
     #[inline]
     unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
         use std::arch::x86_64::*;
-        debug_assert!((1..=16).contains(&k));
+        debug_assert!(k <= T::LEN);
         let b = &c.by_node;
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
         let mut t = o;
         while t < end {
             let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
@@ -769,8 +864,7 @@ impl Running for Packed16 {
                 _mm512_mul_pd(qw, ld(&b.w)),
             );
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
-            let worst = _mm512_permutexvar_pd(kth, if k > 8 { self.hi } else { self.lo });
-            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
+            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, self.top.kth(k));
             if m != 0 {
                 // SAFETY: as for the loads above (8 lanes of u32).
                 let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
@@ -788,7 +882,7 @@ impl Running for Packed16 {
                 if self.pending >= 8 {
                     let kv = _mm512_loadu_pd(self.keys.as_ptr());
                     let iv = _mm512_loadu_si512(self.index.as_ptr().cast());
-                    (self.lo, self.ilo, self.hi, self.ihi) = merge_block(self.lo, self.ilo, self.hi, self.ihi, kv, iv);
+                    self.top = self.top.merge(kv, iv);
                     _mm512_storeu_pd(self.keys.as_mut_ptr(), _mm512_loadu_pd(self.keys.as_ptr().add(8)));
                     _mm512_storeu_si512(self.index.as_mut_ptr().cast(), _mm512_loadu_si512(self.index.as_ptr().add(8).cast()));
                     self.pending -= 8;
@@ -802,101 +896,7 @@ impl Running for Packed16 {
     #[inline]
     unsafe fn worst(&self, k: usize) -> f64 {
         use std::arch::x86_64::*;
-        let v = _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), if k > 8 { self.hi } else { self.lo });
-        _mm_cvtsd_f64(_mm512_castpd512_pd128(v))
-    }
-}
-
-/// [`Packed16`] for `16 < k <= 32` (the registers of [`Top32`],
-/// [`merge_block32`]).
-#[cfg(target_arch = "x86_64")]
-struct Packed32 {
-    top: Top32,
-    keys: [f64; 16],
-    index: [u64; 16],
-    pending: usize,
-}
-
-#[cfg(target_arch = "x86_64")]
-impl Packed32 {
-    #[target_feature(enable = "avx512f")]
-    unsafe fn new(out: &Nearest) -> Self {
-        Packed32 { top: load_top32(out), keys: [f64::INFINITY; 16], index: [u64::from(u32::MAX); 16], pending: 0 }
-    }
-
-    /// Merges what is pending and writes the `k` nearest to `out`.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn finish(mut self, out: &mut Nearest, k: usize) {
-        use std::arch::x86_64::*;
-        if self.pending > 0 {
-            let real = ((1u32 << self.pending) - 1) as u8;
-            let kv = _mm512_mask_blend_pd(real, _mm512_set1_pd(f64::INFINITY), _mm512_loadu_pd(self.keys.as_ptr()));
-            let iv = _mm512_mask_blend_epi64(real, _mm512_set1_epi64(i64::from(u32::MAX)), _mm512_loadu_si512(self.index.as_ptr().cast()));
-            self.top = merge_block32(self.top, kv, iv);
-        }
-        store_top32(out, k, self.top);
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-impl Running for Packed32 {
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
-        use std::arch::x86_64::*;
-        debug_assert!((17..=32).contains(&k));
-        let b = &c.by_node;
-        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
-        let sign = _mm512_set1_epi64(i64::MIN);
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
-        let mut t = o;
-        while t < end {
-            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
-            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
-            let ld = |v: &[f64]| _mm512_maskz_loadu_pd(lanes, v.as_ptr().add(t));
-            let d = _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
-                    _mm512_mul_pd(qz, ld(&b.z)),
-                ),
-                _mm512_mul_pd(qw, ld(&b.w)),
-            );
-            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
-            let worst = _mm512_permutexvar_pd(kth, self.top.0[(k - 1) / 8]);
-            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
-            if m != 0 {
-                // SAFETY: as for the loads above (8 lanes of u32).
-                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
-                    u16::from(lanes),
-                    b.index.as_ptr().add(t).cast(),
-                )));
-                if let Some(j) = skip {
-                    m &= !_mm512_cmpeq_epi64_mask(iv, _mm512_set1_epi64(i64::from(j)));
-                }
-                // SAFETY: pending <= 7 before the stores, so at most 15
-                // slots of 16 are written.
-                _mm512_mask_compressstoreu_pd(self.keys.as_mut_ptr().add(self.pending).cast(), m, key);
-                _mm512_mask_compressstoreu_epi64(self.index.as_mut_ptr().add(self.pending).cast(), m, iv);
-                self.pending += m.count_ones() as usize;
-                if self.pending >= 8 {
-                    let kv = _mm512_loadu_pd(self.keys.as_ptr());
-                    let iv = _mm512_loadu_si512(self.index.as_ptr().cast());
-                    self.top = merge_block32(self.top, kv, iv);
-                    _mm512_storeu_pd(self.keys.as_mut_ptr(), _mm512_loadu_pd(self.keys.as_ptr().add(8)));
-                    _mm512_storeu_si512(self.index.as_mut_ptr().cast(), _mm512_loadu_si512(self.index.as_ptr().add(8).cast()));
-                    self.pending -= 8;
-                }
-            }
-            t += 8;
-        }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn worst(&self, k: usize) -> f64 {
-        use std::arch::x86_64::*;
-        let v = _mm512_permutexvar_pd(_mm512_set1_epi64(((k - 1) % 8) as i64), self.top.0[(k - 1) / 8]);
-        _mm_cvtsd_f64(_mm512_castpd512_pd128(v))
+        _mm_cvtsd_f64(_mm512_castpd512_pd128(self.top.kth(k)))
     }
 }
 
@@ -1394,7 +1394,7 @@ impl LearnedConstraint {
         // Squared chords from keys: `|q -+ x|^2 = |q|^2 + 1 - 2 |q.x|`
         // for unit x, computed to about 1e-15 (unit scale); `d` is rounded
         // up by more than that, the lists' chords down (the same `room` in
-        // `list_scan16_avx512`).
+        // `list_scan_reg_avx512`).
         let room = 1e-14 * qq.max(1.0);
         let d = (qq + 1.0 - 2.0 * q.dot(self.samples[p as usize]).abs() + room).max(0.0).sqrt();
         // x cannot enter when `chord(p, x) - d`, a lower bound on its chord
@@ -1428,9 +1428,9 @@ impl LearnedConstraint {
                 // SAFETY: AVX-512F was detected (`simd`).
                 return unsafe {
                     if k <= 16 {
-                        self.list_scan16_avx512(q, qq, d, p, a, out)
+                        self.list_scan_reg_avx512::<Top16>(q, qq, d, p, a, out)
                     } else {
-                        self.list_scan32_avx512(q, qq, d, p, a, out)
+                        self.list_scan_reg_avx512::<Regs32>(q, qq, d, p, a, out)
                     }
                 };
             }
@@ -1457,7 +1457,8 @@ impl LearnedConstraint {
     /// The list part of [`Self::nearest_by_list`] with AVX-512, when every
     /// sample of `p`'s list is a candidate: blocks of 8 (gathered from the
     /// samples, the keys computed as in the box scan) merged into the
-    /// running 16 nearest held in registers, as in `scan_run16_avx512`;
+    /// running nearest held in registers ([`RegTop`]), as in
+    /// `scan_run_reg_avx512`;
     /// the bound is tested at the start of each block (a block read past it
     /// only offers samples that cannot enter).
     ///
@@ -1465,11 +1466,11 @@ impl LearnedConstraint {
     /// AVX-512F.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn list_scan16_avx512(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
+    unsafe fn list_scan_reg_avx512<T: RegTop>(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
         use std::arch::x86_64::*;
         let room = 1e-14 * qq.max(1.0);
         let k = self.params.k.min(K_MAX);
-        debug_assert!((1..=16).contains(&k));
+        debug_assert!((1..=T::LEN).contains(&k));
         let len = self.lists.len;
         let base = p as usize * len;
         let idx = &self.lists.index[base..base + len];
@@ -1479,10 +1480,9 @@ impl LearnedConstraint {
         let sp = self.samples.as_ptr().cast::<f64>();
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        let (mut lo, mut ilo, mut hi, mut ihi) = load_top16(out);
+        let mut top = T::load(out);
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(i64::from(u32::MAX));
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
         let four = _mm256_set1_epi32(4);
         let beyond = |r: f32, worst: f64| {
             let lo = f64::from(r) - d;
@@ -1491,7 +1491,7 @@ impl LearnedConstraint {
         let (mut done, mut partial) = (false, false);
         let mut t = 0;
         while t < len {
-            let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
+            let worst = top.kth(k);
             if beyond(rad[t], _mm_cvtsd_f64(_mm512_castpd512_pd128(worst))) {
                 done = true;
                 break;
@@ -1517,79 +1517,11 @@ impl LearnedConstraint {
             if m != 0 {
                 let iv = _mm512_cvtepu32_epi64(ij);
                 let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
-                (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+                top = top.merge(kv, iv);
             }
             t += 8;
         }
-        store_top16(out, k, lo, ilo, hi, ihi);
-        done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
-    }
-
-    /// [`Self::list_scan16_avx512`] for `16 < k <= 32` (the running 32
-    /// nearest in four vectors, [`merge_block32`]).
-    ///
-    /// # Safety
-    /// AVX-512F.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn list_scan32_avx512(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
-        use std::arch::x86_64::*;
-        let room = 1e-14 * qq.max(1.0);
-        let k = self.params.k.min(K_MAX);
-        debug_assert!((17..=32).contains(&k));
-        let len = self.lists.len;
-        let base = p as usize * len;
-        let idx = &self.lists.index[base..base + len];
-        let rad = &self.lists.chord[base..base + len];
-        let nb = len.div_ceil(8);
-        let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
-        let sp = self.samples.as_ptr().cast::<f64>();
-        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
-        let sign = _mm512_set1_epi64(i64::MIN);
-        let mut top = load_top32(out);
-        let kv_at = (k - 1) / 8;
-        let inf = _mm512_set1_pd(f64::INFINITY);
-        let none = _mm512_set1_epi64(i64::from(u32::MAX));
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
-        let four = _mm256_set1_epi32(4);
-        let beyond = |r: f32, worst: f64| {
-            let lo = f64::from(r) - d;
-            worst.is_finite() && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * worst).max(0.0) + 1e3 * room
-        };
-        let (mut done, mut partial) = (false, false);
-        let mut t = 0;
-        while t < len {
-            let worst = _mm512_permutexvar_pd(kth, top.0[kv_at]);
-            if beyond(rad[t], _mm_cvtsd_f64(_mm512_castpd512_pd128(worst))) {
-                done = true;
-                break;
-            }
-            if spans[t / 8] > allowed {
-                // This block may hold samples that are not candidates.
-                partial = true;
-                break;
-            }
-            let lanes: u8 = if len - t >= 8 { 0xFF } else { (1u8 << (len - t)) - 1 };
-            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= len.
-            let ij = _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(u16::from(lanes), idx.as_ptr().add(t).cast()));
-            let at = _mm256_mullo_epi32(ij, four);
-            let zero = _mm512_setzero_pd();
-            // SAFETY: indices are below the sample count (rows of 4 f64).
-            let g = |c: usize| _mm512_mask_i32gather_pd::<8>(zero, lanes, at, sp.add(c));
-            let dd = _mm512_add_pd(
-                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, g(0)), _mm512_mul_pd(qy, g(1))), _mm512_mul_pd(qz, g(2))),
-                _mm512_mul_pd(qw, g(3)),
-            );
-            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(dd), sign));
-            let m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
-            if m != 0 {
-                let iv = _mm512_cvtepu32_epi64(ij);
-                let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
-                top = merge_block32(top, kv, iv);
-            }
-            t += 8;
-        }
-        store_top32(out, k, top);
+        top.store(out, k);
         done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
     }
 
@@ -2048,11 +1980,12 @@ impl LearnedConstraint {
         }
     }
 
-    /// [`Self::scan_run_avx512`] for `k <= 16`, with the running 16
-    /// nearest held in registers for the whole run (two vectors of keys,
-    /// two of indices, ascending by `(key, index)`). Each block of 8
+    /// [`Self::scan_run_avx512`] for `k <= T::LEN` (16 or 32), with the
+    /// running nearest held in registers for the whole run ([`RegTop`]:
+    /// two or four vectors of keys and as many of indices, ascending by
+    /// `(key, index)`). Each block of 8
     /// samples with a lane at or below the current `k`-th key is sorted by
-    /// a bitonic network and merged into them (the smallest 16 of the 24),
+    /// a bitonic network and merged into them (the smallest `LEN` of `LEN + 8`),
     /// without branches per sample: the same set and order as [`offer`]
     /// one at a time, since both keep the exact smallest `(key, index)`
     /// pairs (tested against the plain definition). Lanes not offered
@@ -2063,16 +1996,15 @@ impl LearnedConstraint {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn scan_run16_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+    unsafe fn scan_run_reg_avx512<T: RegTop>(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
         use std::arch::x86_64::*;
-        debug_assert!((1..=16).contains(&k));
+        debug_assert!((1..=T::LEN).contains(&k));
         let b = &self.by_node;
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        let (mut lo, mut ilo, mut hi, mut ihi) = load_top16(out);
+        let mut top = T::load(out);
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(i64::from(u32::MAX));
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
         let skipv = skip.map(|j| _mm512_set1_epi64(i64::from(j)));
         let mut t = o;
         while t < end {
@@ -2088,7 +2020,7 @@ impl LearnedConstraint {
             );
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
             // The k-th key (+inf until k are held), broadcast.
-            let worst = _mm512_permutexvar_pd(kth, if k > 8 { hi } else { lo });
+            let worst = top.kth(k);
             let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
             if m != 0 {
                 // SAFETY: as for the loads above (8 lanes of u32).
@@ -2101,63 +2033,12 @@ impl LearnedConstraint {
                 }
                 if m != 0 {
                     let (kv, iv) = (_mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
-                    (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+                    top = top.merge(kv, iv);
                 }
             }
             t += 8;
         }
-        store_top16(out, k, lo, ilo, hi, ihi);
-    }
-
-    /// [`Self::scan_run16_avx512`] for `16 < k <= 32`: the running 32
-    /// nearest in four vectors, blocks merged by [`merge_block32`] (the same
-    /// set and order as [`offer`], tested against the plain definition).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn scan_run32_avx512(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
-        use std::arch::x86_64::*;
-        debug_assert!((17..=32).contains(&k));
-        let b = &self.by_node;
-        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
-        let sign = _mm512_set1_epi64(i64::MIN);
-        let mut top = load_top32(out);
-        let inf = _mm512_set1_pd(f64::INFINITY);
-        let none = _mm512_set1_epi64(i64::from(u32::MAX));
-        let kth = _mm512_set1_epi64(((k - 1) % 8) as i64);
-        let kv_at = (k - 1) / 8;
-        let skipv = skip.map(|j| _mm512_set1_epi64(i64::from(j)));
-        let mut t = o;
-        while t < end {
-            let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
-            // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
-            let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
-            let d = _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
-                    _mm512_mul_pd(qz, ld(&b.z)),
-                ),
-                _mm512_mul_pd(qw, ld(&b.w)),
-            );
-            let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
-            let worst = _mm512_permutexvar_pd(kth, top.0[kv_at]);
-            let mut m = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, worst);
-            if m != 0 {
-                // SAFETY: as for the loads above (8 lanes of u32).
-                let iv = _mm512_cvtepu32_epi64(_mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
-                    u16::from(lanes),
-                    b.index.as_ptr().add(t).cast(),
-                )));
-                if let Some(sv) = skipv {
-                    m &= !_mm512_cmpeq_epi64_mask(iv, sv);
-                }
-                if m != 0 {
-                    top = merge_block32(top, _mm512_mask_blend_pd(m, inf, key), _mm512_mask_blend_epi64(m, none, iv));
-                }
-            }
-            t += 8;
-        }
-        store_top32(out, k, top);
+        top.store(out, k);
     }
 
     /// The `k` candidates (samples of the winner's lattice neighbourhood)
@@ -2260,7 +2141,7 @@ impl LearnedConstraint {
                 let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
                 // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
                 let ld = |c: &[f64]| unsafe { _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t)) };
-                // The box scan's key arithmetic (`scan_run16_avx512`).
+                // The box scan's key arithmetic (`scan_run_reg_avx512`).
                 let d = _mm512_add_pd(
                     _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
                     _mm512_mul_pd(qw, ld(&b.w)),
@@ -2359,9 +2240,9 @@ impl LearnedConstraint {
                 // SAFETY: AVX-512F (this function's).
                 unsafe {
                     if k <= 16 {
-                        self.scan_run16_avx512(q, o, end, k, skip, out);
+                        self.scan_run_reg_avx512::<Top16>(q, o, end, k, skip, out);
                     } else if k <= 32 {
-                        self.scan_run32_avx512(q, o, end, k, skip, out);
+                        self.scan_run_reg_avx512::<Regs32>(q, o, end, k, skip, out);
                     } else {
                         self.scan_run_avx512(q, o, end, k, skip, out);
                     }
@@ -2386,11 +2267,11 @@ impl LearnedConstraint {
     unsafe fn scan_box_tiled_avx512(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
         let k = self.params.k.min(K_MAX);
         if k <= 16 {
-            let mut acc = Packed16::new(out);
+            let mut acc = Packed::<Top16>::new(out);
             self.scan_box_tiled_with(q, win, skip, &mut acc);
             acc.finish(out, k);
         } else if k <= 32 {
-            let mut acc = Packed32::new(out);
+            let mut acc = Packed::<Regs32>::new(out);
             self.scan_box_tiled_with(q, win, skip, &mut acc);
             acc.finish(out, k);
         } else {

@@ -103,6 +103,10 @@ class QuaternionSOM:
         Node weights, scalar-last, in node order (row-major), not normalised.
     n_epochs_ : int
     converged_ : bool
+        Whether training stopped because no pattern's winner changed in an
+        epoch, counted only from the final neighbourhood of the schedule
+        (radius 0: epoch 30 on), so that a small map covered by one
+        neighbourhood does not stop as a single point.
     seed_ : int
         The seed actually used.
     n_train_ : int

@@ -30,7 +30,12 @@ def train_numpy(data, rows, cols, init, orders, *, lr=(1.0, 0.5, 10, 0.02), radi
             near = (np.abs(grid_r - grid_r[win]) <= rad) & (np.abs(grid_c - grid_c[win]) <= rad)
             w[near] += a * (x - w[near])
         epochs = t + 1
-        if t >= 1 and np.array_equal(cur, prev):
+        # Converged: no winner changed, with the neighbourhood at its final
+        # size (the radius schedule's floor, or its constant value), both
+        # capped where they cover the whole grid.
+        last = int(np.floor(radius[3] if radius[1] < 1 else radius[0]))
+        span = max(rows, cols) - 1
+        if t >= 1 and np.array_equal(cur, prev) and min(rad, span) == min(last, span):
             converged = True
             break
         prev = cur

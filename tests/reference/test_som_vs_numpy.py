@@ -9,7 +9,8 @@ from tests.conftest import random_quats
 from tests.reference.numpy_som import train_numpy
 
 
-@pytest.mark.parametrize("rows,cols,n,range_deg,seed", [(6, 6, 300, 90, 1), (10, 10, 500, 60, 2), (5, 8, 200, 150, 3)])
+@pytest.mark.parametrize("rows,cols,n,range_deg,seed", [(6, 6, 300, 90, 1), (10, 10, 500, 60, 2), (5, 8, 200, 150, 3),
+                                                            (4, 4, 200, 90, 4)])
 def test_training_matches_numpy_bit_for_bit(rows, cols, n, range_deg, seed):
     data = js.sample_cone(n, range_deg, rng=seed)
     model = js.QuaternionSOM(rows, cols, random_state=seed, max_epochs=400).fit(data)

@@ -40,6 +40,17 @@ def test_fit_returns_self_and_sets_learned_state(cone_data):
     np.testing.assert_array_equal(m.training_winners_, m.winner(cone_data) if m.sign == "strict" else m.training_winners_)
 
 
+def test_small_map_spreads_instead_of_stopping_as_one_point(cone_data):
+    # Every radius-4 neighbourhood covers a 4 x 4 map: at lr = 1 all nodes
+    # land on each pattern and the tied winners never change. Convergence
+    # counts only from the final neighbourhood (epoch 30), by which time
+    # the nodes have spread over the data.
+    m = js.QuaternionSOM(4, 4, random_state=0, max_epochs=300).fit(cone_data)
+    assert m.n_epochs_ > 30
+    assert np.ptp(m.prototypes_, axis=0).max() > 0.3
+    assert len(np.unique(m.training_winners_)) > 8
+
+
 def test_max_epochs_caps_training(cone_data):
     m = js.QuaternionSOM(6, 6, random_state=0, max_epochs=3).fit(cone_data)
     assert m.n_epochs_ == 3 and not m.converged_

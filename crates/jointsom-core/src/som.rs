@@ -13,7 +13,12 @@
 //!   `floor(radius)` moves `w += lr * (x - w)`;
 //! * `lr` and `radius` follow the stepped [`Schedule`];
 //! * training stops after an epoch `t >= 1` in which no pattern's winner
-//!   differs from the previous epoch (converged), or after `max_epochs`.
+//!   differs from the previous epoch (converged), or after `max_epochs`;
+//!   only once the neighbourhood has shrunk to its final size
+//!   ([`Schedule::final_neighbourhood`]). Before that, a map whose every
+//!   neighbourhood covers it (sides up to 5 at radius 4) moves as one
+//!   point (at `lr = 1`, exactly onto each pattern): its winners, all
+//!   tied, stay the lowest index although the map has not settled.
 //!
 //! The map compares raw 4-vectors, so `q` and `-q` are different points to
 //! it. Queries choose with [`SignMode`] how to treat that.
@@ -149,6 +154,15 @@ impl Schedule {
         self.radius(t).floor() as usize
     }
 
+    /// The neighbourhood the schedule ends at: `floor(radius_min)` when
+    /// the radius shrinks (`radius_factor < 1`), else `floor(radius_initial)`.
+    /// Training counts as converged only in an epoch with this
+    /// neighbourhood.
+    pub fn final_neighbourhood(&self) -> usize {
+        let r = if self.radius_factor < 1.0 { self.radius_min } else { self.radius_initial.max(self.radius_min) };
+        r.floor() as usize
+    }
+
     /// Checks every field's range.
     ///
     /// # Errors
@@ -228,6 +242,17 @@ impl Default for SomParams {
 }
 
 impl SomParams {
+    /// Whether epoch `t`'s neighbourhood reaches on the lattice what the
+    /// schedule's final one does ([`Schedule::final_neighbourhood`], both
+    /// capped at the lattice's longest side less one, beyond which a
+    /// neighbourhood covers the same nodes): the epochs that may count as
+    /// converged.
+    pub fn at_final_neighbourhood(&self, t: usize) -> bool {
+        let l = self.lattice;
+        let span = l.rows.max(l.cols).max(l.layers).saturating_sub(1);
+        self.schedule.neighbourhood(t).min(span) == self.schedule.final_neighbourhood().min(span)
+    }
+
     /// Checks every parameter (linfa's `ParamGuard` habit).
     ///
     /// # Errors
@@ -847,7 +872,7 @@ pub fn train_with_kernel(
         if !progress(&report) {
             return Err(Error::Cancelled);
         }
-        if t >= 1 && changed == 0 {
+        if t >= 1 && changed == 0 && params.at_final_neighbourhood(t) {
             summary.converged = true;
             break;
         }
@@ -859,6 +884,36 @@ pub fn train_with_kernel(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_maps_do_not_stop_while_one_neighbourhood_covers_them() {
+        // A 4 x 4 map is inside every radius-4 neighbourhood: at lr = 1
+        // each presentation puts all nodes on the pattern, the winners
+        // (all tied) stay node 0, and the map would count as converged at
+        // epoch 2 as a single point. It must go on to the final
+        // neighbourhood and spread over the data.
+        let data = crate::synthetic::spiral_cap(1500, 1.2);
+        for lattice in [Lattice::grid(4, 4), Lattice::grid(5, 5), Lattice::cube(3, 3, 3)] {
+            let params = SomParams { lattice, max_epochs: 400, ..SomParams::default() };
+            let (som, summary) = train(&params, &data, 3, &mut |_| true).unwrap();
+            assert!(summary.n_epochs > 30, "{lattice:?}: stopped at {}", summary.n_epochs);
+            let p = som.prototypes();
+            let spread = p.iter().map(|w| (w.dot(*w) - 2.0 * w.dot(p[0]) + p[0].dot(p[0])).max(0.0).sqrt()).fold(0.0, f64::max);
+            assert!(spread > 0.3, "{lattice:?}: prototypes within {spread} of each other");
+            let distinct = summary.winners.iter().collect::<std::collections::HashSet<_>>().len();
+            assert!(distinct > lattice.len() / 2, "{lattice:?}: {distinct} nodes win");
+        }
+        let s = Schedule::default();
+        assert_eq!(s.final_neighbourhood(), 0);
+        assert_eq!(Schedule { radius_min: 1.5, ..s }.final_neighbourhood(), 1);
+        assert_eq!(Schedule { radius_factor: 1.0, radius_initial: 2.5, ..s }.final_neighbourhood(), 2);
+        let at = |lattice, t| SomParams { lattice, ..SomParams::default() }.at_final_neighbourhood(t);
+        assert!(!at(Lattice::grid(30, 30), 29) && at(Lattice::grid(30, 30), 30));
+        assert!(at(Lattice::grid(1, 1), 0) && !at(Lattice::grid(2, 2), 29) && at(Lattice::grid(2, 2), 30));
+        // Radius 4 on a 2 x 2 map covers what the final radius 1 does.
+        let wide = SomParams { lattice: Lattice::grid(2, 2), schedule: Schedule { radius_min: 1.0, ..s }, ..SomParams::default() };
+        assert!(wide.at_final_neighbourhood(0) && !SomParams { lattice: Lattice::grid(3, 3), ..wide }.at_final_neighbourhood(0));
+    }
 
     #[test]
     fn schedule_matches_table_one() {

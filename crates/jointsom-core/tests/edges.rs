@@ -494,7 +494,11 @@ fn data_of_one_quaternion() {
         let params = SomParams { lattice, max_epochs: 100, ..SomParams::default() };
         let (som, summary) = train(&params, &[q], 11, &mut |_| true).unwrap();
         assert!(summary.converged, "{lattice:?}: {summary:?}");
-        assert!(summary.n_epochs <= 3);
+        // Every node is on q after epoch 0 (lr = 1), but convergence
+        // counts only from the final neighbourhood (radius 0 at epoch 30;
+        // at once for one node).
+        let first = if lattice.len() == 1 { 2 } else { 31 };
+        assert_eq!(summary.n_epochs, first, "{lattice:?}");
         assert_eq!(summary.winners.len(), 1);
         let w = som.winner(q, SignMode::Strict);
         assert!(w.dist2 < 1e-24, "{lattice:?}: dist2 {}", w.dist2);

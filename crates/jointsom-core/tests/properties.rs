@@ -727,7 +727,12 @@ fn reference_train(
             winners[p as usize] = win as u32;
         }
         epochs = t + 1;
-        if t >= 1 && changed == 0 {
+        // Converged: no winner changed, with the neighbourhood at its
+        // final size (the radius schedule's floor, or its constant value),
+        // both capped where they cover the whole lattice.
+        let last = if s.radius_factor < 1.0 { s.radius_min } else { s.radius_initial };
+        let span = l.rows.max(l.cols).max(l.layers) - 1;
+        if t >= 1 && changed == 0 && radius.min(span) == (last.floor() as usize).min(span) {
             converged = true;
             break;
         }

@@ -292,6 +292,10 @@ const LIST_LEN: usize = 64;
 /// this fraction of the list's last chord from the list's sample.
 const LIST_REACH: f64 = 0.3;
 
+/// List entries (the samples nearest the winner's own sample nearest a
+/// query) that [`LearnedConstraint::list_proves_valid`] tries.
+const LIST_PROOF: usize = 10;
+
 /// Most candidate slots (samples plus padding) of a reach box that
 /// [`LearnedConstraint::nearest_far`] keys on the stack (14 KiB in all).
 const FAR_MAX: usize = 512;
@@ -2547,6 +2551,64 @@ impl LearnedConstraint {
         (nn - self.locality <= lim).then_some(true)
     }
 
+    /// Whether `q` is valid by the hull of sample `p` (near `q`; in
+    /// `test`, the winner's own sample nearest it) and the first
+    /// [`LIST_PROOF`] samples of `p`'s list, those of them that are
+    /// provably among `q`'s `k` nearest candidates and local to it, with
+    /// the bounds of [`Self::corral_alone_proves_valid`]: each one within
+    /// [`Self::nearest_within`] of `q`, owned by a node in `win`'s reach
+    /// box, and within the locality of `q` (local whoever is nearest).
+    /// Their hull is then part of the local hull, so its distance bounds
+    /// the full one from above, and the floor is below 0.
+    /// A `true` is what the full test would answer, without `q`'s
+    /// neighbour search (most valid queries are within the hull of the
+    /// samples around their nearest own sample).
+    fn list_proves_valid(&self, q: Quat, win: usize, p: u32) -> bool {
+        let len = self.lists.len;
+        if len == 0 || self.coord.is_empty() {
+            return false;
+        }
+        let inside = self.nearest_within(q, p);
+        if inside == 0.0 {
+            return false;
+        }
+        let (r, c, y) = self.som.lattice().coords(win);
+        let wc = (r | c << 10 | y << 20) as u32;
+        let local = |j: u32| self.half_locality.is_none_or(|(cl, _)| q.dot(self.samples[j as usize]).abs() >= cl + 1e-9);
+        let base = p as usize * len;
+        let mut idx = [0u32; LIST_PROOF + 1];
+        let mut n = 0;
+        for &j in std::iter::once(&p).chain(&self.lists.index[base..base + LIST_PROOF.min(len)]) {
+            if sign_free_dist2(q, self.samples[j as usize]) < inside && self.in_box(j, wc) && local(j) {
+                idx[n] = j;
+                n += 1;
+            }
+        }
+        // At least a triangle (a hull of fewer points rarely reaches q).
+        if n < 3 {
+            return false;
+        }
+        // (The floor needs no test: each of them is within the locality of
+        // q, so the nearest sample is too, the floor `nearest - locality`
+        // is below 0 and the test's reject shortcut, at `lim + SAFE +
+        // locality`, does not fire.)
+        // Inside their hull (the test's scale-free check on vector parts:
+        // the local hull holds theirs, so its minimum norm is no larger).
+        let mut v = [Vec3::default(); LIST_PROOF + 1];
+        self.vector_parts(q, &idx[..n], &mut v[..n]);
+        if within(&v[..n], 1e-12) {
+            return true;
+        }
+        // Else within the inflated hull (tangents).
+        let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
+        if lim <= 0.0 {
+            return false;
+        }
+        let (mut t, mut norms) = ([Vec3::default(); LIST_PROOF + 1], [0.0f64; LIST_PROOF + 1]);
+        self.tangents_norms(q, &idx[..n], &mut t[..n], &mut norms[..n]);
+        within(&t[..n], lim)
+    }
+
     fn margin_h(&self) -> f64 {
         self.params.margin * self.h
     }
@@ -2585,7 +2647,7 @@ impl LearnedConstraint {
         }
         let own = self.nearest_own(q, win.index as usize);
         if let Some(j) = own {
-            if cuts.accept.admits(q, self.samples[j as usize]) {
+            if cuts.accept.admits(q, self.samples[j as usize]) || self.list_proves_valid(q, win.index as usize, j) {
                 return Test::Valid;
             }
         }
@@ -3395,6 +3457,84 @@ mod tests {
                 }
             }
             assert!(proved > tried / 10 && refused > tried / 20, "k {k}: proved {proved}, refused {refused} of {tried}");
+        }
+    }
+
+    #[test]
+    fn the_list_alone_proves_only_valid_points() {
+        // Queries on the data's sheet (in and around the cap) and anywhere,
+        // with the winner's own sample nearest each: whenever the list
+        // proof holds, the full hull distance agrees; it holds for most
+        // valid sheet queries at k = 16. Few neighbours (k = 3, 4) make
+        // membership of the k nearest the deciding bound, a wide margin
+        // the hull limit, no margin the floor.
+        let data = cone_data(3000, 1.0);
+        for (k, margin) in [(16, 0.5), (4, 0.5), (3, 0.5), (16, 0.0), (16, 3.0)] {
+            let c = fitted(LearnedParams { k, margin, ..LearnedParams::default() }, &data, Lattice::grid(16, 16));
+            let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
+            let mut queries = random_quats(1000, 43);
+            queries.extend((0..3000).map(|i| {
+                let u = (i as f64 + 0.5) / 3000.0;
+                let cx = 1.0 - u * 0.8;
+                let r = (1.0 - cx * cx).sqrt();
+                let phi = i as f64 * 2.399_963_229_728_653;
+                Quat::shortest_arc(Vec3::X, Vec3::new(cx, r * phi.cos(), r * phi.sin()))
+            }));
+            let (mut proved, mut valid) = (0, 0);
+            for q in queries {
+                let win = c.som.winner(q, SignMode::Nearest).index as usize;
+                let Some(p) = c.nearest_own(q, win) else { continue };
+                let full = c.hull_distance(q) <= lim;
+                valid += usize::from(full);
+                if c.list_proves_valid(q, win, p) {
+                    proved += 1;
+                    assert!(full, "k {k} margin {margin}, {q:?}: hull distance {} against {lim}", c.hull_distance(q));
+                }
+            }
+            assert!(valid > 1000, "k {k} margin {margin}: {valid} valid");
+            if k == 16 {
+                assert!(proved > valid / 2, "k {k} margin {margin}: proved {proved} of {valid} valid");
+            }
+        }
+        // Where the bounds decide: holes in the data (a ring of samples
+        // round each centre holds it in its hull, a centre's own 3 nearest
+        // do not), and reach 0 (only the winner's own samples count, the
+        // list holds others). No margin, so any sample wrongly let in
+        // shows.
+        let full = cone_data(3000, 1.0);
+        let centres: Vec<Quat> = full.iter().step_by(75).copied().collect();
+        let c0 = fitted(LearnedParams::default(), &full, Lattice::grid(16, 16));
+        let hole = 1.3 * c0.h;
+        let holed: Vec<Quat> = full.iter().copied().filter(|s| centres.iter().all(|c| c.angle_to(*s) > hole)).collect();
+        // (And a locality cut to a third: then it decides which samples
+        // are local.)
+        for (k, reach, data, scale) in [(3, 4, &holed, 1.0), (4, 4, &holed, 1.0), (16, 0, &full, 1.0), (16, 1, &holed, 1.0), (16, 4, &holed, 0.3)] {
+            let mut c = fitted(LearnedParams { k, reach, margin: 0.0, ..LearnedParams::default() }, data, Lattice::grid(16, 16));
+            if scale != 1.0 {
+                c.locality *= scale;
+                let half = c.locality / 2.0;
+                c.half_locality = Some((half.cos(), half.sin()));
+                c.cuts = c.shortcuts();
+            }
+            let lim = c.margin_h() + crate::constraint::BOUNDARY_TOL;
+            let mut queries: Vec<Quat> = centres.clone();
+            // On the sheet, about a sample spacing from the samples.
+            queries.extend(random_quats(3000, 47).iter().zip(data.iter().cycle()).map(|(r, &s)| {
+                let d = s.rotate(Vec3::X);
+                Quat::shortest_arc(Vec3::X, (d + Vec3::new(r.x, r.y, r.z).scale(c.h)).try_normalize().unwrap())
+            }));
+            let (mut proved, mut valid) = (0, 0);
+            for q in queries {
+                let win = c.som.winner(q, SignMode::Nearest).index as usize;
+                let Some(p) = c.nearest_own(q, win) else { continue };
+                let full = c.hull_distance(q) <= lim;
+                valid += usize::from(full);
+                if c.list_proves_valid(q, win, p) {
+                    proved += 1;
+                    assert!(full, "k {k} reach {reach}, {q:?}: hull distance {} against {lim}", c.hull_distance(q));
+                }
+            }
+            assert!(proved > 20, "k {k} reach {reach}: proved {proved} of {valid} valid");
         }
     }
 

@@ -10,6 +10,9 @@
 //! times 1,000,000 (`JOINTSOM_PROBE_BATCH`) limb directions uniform over
 //! the sphere on all cores, row by row
 //! (`batch::map`) against the Morton-ordered batch (`correct_all`).
+//! `JOINTSOM_PROBE_SORT=BITS` with `valid` or `correct`: 200,000 such
+//! directions instead of the built-in set, sorted by the top `BITS` of
+//! their Morton keys (0: unsorted).
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{Quat, Vec3};
 use jointsom_core::som::{train, SignMode, SomParams};
@@ -100,7 +103,16 @@ fn main() {
         return;
     }
     if let Some(mode) = std::env::args().nth(2) {
-        let set: Vec<Quat> = sphere.iter().copied().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
+        let mut set: Vec<Quat> = sphere.iter().copied().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
+        if let Ok(bits) = std::env::var("JOINTSOM_PROBE_SORT") {
+            let bits: u32 = bits.parse().unwrap();
+            let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+            let mut u = || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64 };
+            let mut g = || (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos();
+            let q: Vec<Quat> = (0..200_000).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
+            set = q.into_iter().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
+            if bits > 0 { set.sort_by_key(|q| jointsom_core::batch::morton_key(q) >> (30 - bits)); }
+        }
         let t = Instant::now();
         let mut c = 0;
         for _ in 0..reps {

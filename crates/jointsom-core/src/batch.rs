@@ -40,14 +40,17 @@ pub fn zip_map<T: Sync, S: Sync, U: Send>(
 /// come close enough to share the data they read).
 const COHERENT_MIN: usize = 4096;
 
-/// Bits of [`morton_key`] that [`map_coherent`] orders rows by: 16^3
-/// cells, each 0.125 wide in every coordinate (as fast as 32^3 on the
-/// benchmark, and a histogram that fits in L1).
-const COHERENT_BITS: u32 = 12;
+/// Bits of [`morton_key`] that [`map_coherent`] orders rows by, in two
+/// counting passes of half as many: 256^3 cells, each 1/128 wide in every
+/// coordinate, and histograms that fit in L1.
+const COHERENT_BITS: u32 = 24;
 
-/// The most rows [`map_coherent`] orders together (2 MB of quaternions,
-/// within this machine's 4 MB L2 cache with the block's keys and results).
-const COHERENT_BLOCK: usize = 1 << 16;
+/// The most rows [`map_coherent`] orders together (8 MB of quaternions).
+/// The denser a block, the nearer its neighbouring rows and the more of
+/// the model they share: on the benchmark's 200,000 queries, ordering all
+/// of them at once answered `correct` 15% faster than in blocks of 25,000
+/// and 50,000.
+const COHERENT_BLOCK: usize = 1 << 18;
 
 /// `v`'s low 10 bits moved to every third bit (bits 0, 3, ..., 27).
 fn spread3(v: u32) -> u32 {
@@ -77,12 +80,11 @@ pub fn morton_key(q: &Quat) -> u32 {
 /// stay in cache. Each row's result still depends on its row alone, so
 /// the output is exactly [`map`]'s (for any thread count).
 ///
-/// The rows are ordered within blocks of up to [`COHERENT_BLOCK`] rows
-/// (about four per thread for smaller batches): a permutation of the
-/// whole batch reads memory at random three times over (40 ns per row for
-/// a million), one within a block reads from cache. Rows that are already
-/// in order (`already_coherent`: consecutive rows mostly close, as a
-/// recording's frames are) are mapped as they come.
+/// The rows are ordered within blocks of up to [`COHERENT_BLOCK`] rows,
+/// one after another, each gathered in order, mapped in parallel and put
+/// back in place. Rows that are already in order (`already_coherent`:
+/// consecutive rows mostly close, as a recording's frames are) are mapped
+/// as they come.
 pub fn map_coherent<U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&Quat) -> U + Sync + Send) -> Vec<U> {
     let n = q.len();
     if n < COHERENT_MIN {
@@ -91,21 +93,22 @@ pub fn map_coherent<U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&Qua
     if already_coherent(q) {
         return map(q, f);
     }
-    let block = n.div_ceil(4 * rayon::current_num_threads()).clamp(COHERENT_MIN, COHERENT_BLOCK);
     let mut out = vec![U::default(); n];
-    out.par_chunks_mut(block).zip(q.par_chunks(block)).for_each(|(o, c)| coherent_block(c, &f, o));
+    for (o, c) in out.chunks_mut(COHERENT_BLOCK).zip(q.chunks(COHERENT_BLOCK)) {
+        coherent_block(c, &f, o);
+    }
     out
 }
 
 /// Whether the rows are already in a cache-friendly order (a recording's
 /// frames, say), so that sorting them would only cost time (10-30 ns a
 /// row): at least half of the consecutive pairs in 64 runs of 64 rows,
-/// spread over the batch, lie in the same cell of [`COHERENT_BITS`].
+/// spread over the batch, lie in the same cell of 16^3 (the top 12 bits
+/// of [`morton_key`]).
 fn already_coherent(q: &[Quat]) -> bool {
     const RUNS: usize = 64;
     const RUN: usize = 64;
-    let shift = 30 - COHERENT_BITS;
-    let cell = |r: &Quat| morton_key(r) >> shift;
+    let cell = |r: &Quat| morton_key(r) >> 18;
     let step = (q.len() / RUNS).max(RUN);
     let (mut same, mut pairs) = (0, 0);
     for run in q.chunks(step).map(|c| &c[..c.len().min(RUN)]) {
@@ -117,29 +120,37 @@ fn already_coherent(q: &[Quat]) -> bool {
     2 * same >= pairs
 }
 
-/// One block of [`map_coherent`] into `out`: a counting sort of the rows
-/// by the top [`COHERENT_BITS`] of their keys (rows of one cell stay in
-/// input order), the rows gathered in that order, `f` on them, the results
-/// put back in place. (`f` reads and writes in sequence: reading the block
-/// at random while `f` ran evicted the model from cache.)
-fn coherent_block<U: Copy>(q: &[Quat], f: &impl Fn(&Quat) -> U, out: &mut [U]) {
-    let shift = 30 - COHERENT_BITS;
-    let keys: Vec<u16> = q.iter().map(|r| (morton_key(r) >> shift) as u16).collect();
-    let mut start = [0u32; (1 << COHERENT_BITS) + 1];
-    for &k in &keys {
-        start[k as usize + 1] += 1;
-    }
-    for b in 0..1 << COHERENT_BITS {
-        start[b + 1] += start[b];
-    }
+/// One block of [`map_coherent`] into `out`: the rows sorted by the top
+/// [`COHERENT_BITS`] of their keys (two stable counting passes, least
+/// significant half first; rows of one cell stay in input order),
+/// gathered in that order, `f` on them in parallel, the results put back
+/// in place. (`f` reads and writes in sequence: reading the block at
+/// random while `f` ran evicted the model from cache.)
+fn coherent_block<U: Send + Sync + Copy>(q: &[Quat], f: &(impl Fn(&Quat) -> U + Sync + Send), out: &mut [U]) {
+    const HALF: u32 = COHERENT_BITS / 2;
+    let keys: Vec<u32> = q.par_iter().with_min_len(MIN_CHUNK).map(|r| morton_key(r) >> (30 - COHERENT_BITS)).collect();
+    let pass = |from: &mut dyn Iterator<Item = u32>, digit: &dyn Fn(u32) -> usize, order: &mut [u32]| {
+        let mut start = vec![0u32; (1 << HALF) + 1];
+        for &k in &keys {
+            start[digit(k) + 1] += 1;
+        }
+        for b in 0..1 << HALF {
+            start[b + 1] += start[b];
+        }
+        for i in from {
+            let s = &mut start[digit(keys[i as usize])];
+            order[*s as usize] = i;
+            *s += 1;
+        }
+    };
+    let mask = (1u32 << HALF) - 1;
+    let mut low = vec![0u32; q.len()];
+    pass(&mut (0..q.len() as u32), &|k| (k & mask) as usize, &mut low);
     let mut order = vec![0u32; q.len()];
-    for (i, &k) in keys.iter().enumerate() {
-        let s = &mut start[k as usize];
-        order[*s as usize] = i as u32;
-        *s += 1;
-    }
-    let sorted: Vec<Quat> = order.iter().map(|&i| q[i as usize]).collect();
-    let res: Vec<U> = sorted.iter().map(f).collect();
+    pass(&mut low.iter().copied(), &|k| (k >> HALF) as usize, &mut order);
+    drop(low);
+    let sorted: Vec<Quat> = order.par_iter().with_min_len(MIN_CHUNK).map(|&i| q[i as usize]).collect();
+    let res: Vec<U> = map(&sorted, f);
     for (&i, r) in order.iter().zip(&res) {
         out[i as usize] = *r;
     }
@@ -281,16 +292,20 @@ mod tests {
         assert_eq!(map_coherent(&shuffled, f), map(&shuffled, f));
     }
 
-    #[test]
-    fn map_coherent_is_map_for_any_size_and_thread_count() {
-        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut next = || {
+    /// A xorshift stream of numbers uniform in `[-1, 1)`.
+    fn uniform(mut s: u64) -> impl FnMut() -> f64 {
+        move || {
             s ^= s << 13;
             s ^= s >> 7;
             s ^= s << 17;
             (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
-        for n in [0, 5, COHERENT_MIN - 1, COHERENT_MIN, 3 * COHERENT_MIN + 5] {
+        }
+    }
+
+    #[test]
+    fn map_coherent_is_map_for_any_size_and_thread_count() {
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15);
+        for n in [0, 5, COHERENT_MIN - 1, COHERENT_MIN, 3 * COHERENT_MIN + 5, COHERENT_BLOCK + 17] {
             let q: Vec<Quat> = (0..n).map(|_| Quat::from_xyzw(next(), next(), next(), next())).collect();
             let f = |r: &Quat| (r.x * 3.0 + r.y * r.z - r.w, r.x.to_bits() ^ r.w.to_bits());
             let want = map(&q, f);
@@ -299,6 +314,36 @@ mod tests {
                 let got = pool.install(|| map_coherent(&q, f));
                 assert_eq!(got.len(), n);
                 assert!(got.iter().zip(&want).all(|(a, b)| a.0.to_bits() == b.0.to_bits() && a.1 == b.1), "n = {n}, {threads} threads");
+            }
+        }
+    }
+
+    #[test]
+    fn map_coherent_visits_rows_by_key_within_each_block() {
+        // On one thread, the order `f` sees the rows in: ascending by the
+        // top COHERENT_BITS of the key within each block, rows of one cell
+        // in input order, blocks one after the other.
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
+        let n = COHERENT_BLOCK + 5000;
+        // Few distinct cells as well as many: a coarse grid of rows.
+        let q: Vec<Quat> = (0..n)
+            .map(|i| if i % 3 == 0 { Quat::from_xyzw((next() * 4.0).round() / 4.0, 0.25, -0.5, 0.5) } else { Quat::from_xyzw(next(), next(), next(), next()) })
+            .collect();
+        let clock = AtomicUsize::new(0);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let seen = pool.install(|| map_coherent(&q, |_| clock.fetch_add(1, Ordering::Relaxed)));
+        let mut visit = vec![0usize; n];
+        for (i, &t) in seen.iter().enumerate() {
+            visit[t] = i;
+        }
+        let key = |i: usize| morton_key(&q[i]) >> (30 - COHERENT_BITS);
+        for w in visit.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if a / COHERENT_BLOCK == b / COHERENT_BLOCK {
+                assert!(key(a) < key(b) || (key(a) == key(b) && a < b), "rows {a} then {b}");
+            } else {
+                assert!(a / COHERENT_BLOCK < b / COHERENT_BLOCK);
             }
         }
     }

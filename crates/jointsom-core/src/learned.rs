@@ -3331,10 +3331,9 @@ mod tests {
                     }
                 }
             }
-            // (The 4 x 4 map: short rival lists, padded; soundness only.)
-            if lattice.rows > 4 {
-                assert!(held > ball + tried / 50 && ball > tried / 10, "{lattice:?}: held {held}, by the ball {ball}, of {tried}");
-            }
+            // (The 4 x 4 map too, since training no longer stops it as a
+            // single point: measured 4556 held, 4003 by the ball, of 8000.)
+            assert!(held > ball + tried / 50 && ball > tried / 10, "{lattice:?}: held {held}, by the ball {ball}, of {tried}");
         }
     }
 

@@ -270,7 +270,9 @@ def bench_single(model):
     res["py_winner_us"] = med(lambda: [model.winner(one) for _ in range(k)], 3) / k * 1e6
     res["py_correct_us"] = med(lambda: [model.correct(one) for _ in range(k)], 3) / k * 1e6
     arr = np.ascontiguousarray(one[None])
-    res["py_core_us"] = med(lambda: [model._som.winners(arr, False) for _ in range(k)], 3) / k * 1e6
+    # The binding `model.winner` calls (indices only), so that the gap to
+    # `model.winner(q)` is the Python wrapper's own cost.
+    res["py_core_us"] = med(lambda: [model._som.winner_indices(arr, False) for _ in range(k)], 3) / k * 1e6
     print(f"Rust (criterion median): {', '.join(f'{k} {v:.0f} ns' for k, v in res.items() if k.startswith('winner'))}; "
           f"Python model.winner(q) {res['py_winner_us']:.2f} us/call, model.correct(q) {res['py_correct_us']:.2f} us, "
           f"the bare binding call {res['py_core_us']:.2f} us")

@@ -45,6 +45,7 @@ class Som:
         data: F64,
         seed: int,
         progress: Callable[[int, int, float, int, int], object] | None = None,
+        tol: float = 0.0,
     ) -> tuple[Som, dict[str, object]]: ...
     @property
     def shape(self) -> tuple[int, int, int]: ...

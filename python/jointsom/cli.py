@@ -105,12 +105,26 @@ def _read(path, scalar_first):
     return q
 
 
+TOL_HELP = ("convergence tolerance: stop once at most this share of the frames change node in an epoch (default 0, "
+            "the paper's rule: none). With about 20 or more frames per node the paper's rule rarely holds and training "
+            "runs --max-epochs; try 0.01")
+
+
+def _unsettled(som) -> str:
+    """Why a map ran all its epochs, and the --tol that would stop it."""
+    if som.changed_last_ == 0:
+        return ""
+    share = som.changed_last_ / som.n_train_
+    return (f": {som.changed_last_} of {som.n_train_} frames changed node in the last epoch; "
+            f"--tol {min(0.5, 2 * share):.2g} stops once at most that share changes")
+
+
 def cmd_fit(args):
     from .som import QuaternionSOM
 
     q = _read(args.data, args.scalar_first)
     model = QuaternionSOM(
-        args.rows, args.cols, args.layers, max_epochs=args.max_epochs, random_state=args.seed,
+        args.rows, args.cols, args.layers, max_epochs=args.max_epochs, tol=args.tol, random_state=args.seed,
         progress=_progress_flag(args),
     )
     model.fit(q)
@@ -118,7 +132,7 @@ def cmd_fit(args):
     print(
         f"trained {args.rows} x {args.cols}" + (f" x {args.layers}" if args.layers > 1 else "")
         + f" map on {len(q)} orientations: {model.n_epochs_} epochs, "
-        f"{'converged' if model.converged_ else 'not converged'}, "
+        f"{'converged' if model.converged_ else 'not converged' + _unsettled(model)}, "
         f"quantization error {model.quantization_error(q):.4g}; wrote {args.output}",
         file=sys.stderr,
     )
@@ -153,7 +167,7 @@ def cmd_fit_motion(args):
                          "(the child bone's direction in the joint frame).")
     q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
     model = LearnedConstraint(args.rows, args.cols, args.layers, k=args.k,
-                              margin=args.margin if args.margin is not None else 0.5, axis=axis,
+                              margin=args.margin if args.margin is not None else 0.5, axis=axis, tol=args.tol,
                               random_state=args.seed, progress=_progress_flag(args))
     model.fit(q)
     how = f"margin {model.margin:g} h (given)"
@@ -168,7 +182,7 @@ def cmd_fit_motion(args):
     print(
         f"fit {args.joint or 'track'}: {len(q)} frames from {len(track.files)} file(s), rest axis "
         f"{np.round(model.axis_, 4).tolist()}; {args.rows} x {args.cols} x {args.layers} map, {som.n_epochs_} epochs"
-        f"{'' if som.converged_ else ' (not converged)'}; h = {np.degrees(model.h_):.3g} deg; {how} "
+        f"{'' if som.converged_ else ' (not converged' + _unsettled(som) + ')'}; h = {np.degrees(model.h_):.3g} deg; {how} "
         f"= {np.degrees(model.margin * model.h_):.3g} deg; wrote {args.output}",
         file=sys.stderr,
     )
@@ -386,6 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--cols", type=int, default=30)
     f.add_argument("--layers", type=int, default=1)
     f.add_argument("--max-epochs", type=int, default=10_000)
+    f.add_argument("--tol", type=float, default=0.0, help=TOL_HELP)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--scalar-first", action="store_true", help=".npy rows are (w, x, y, z)")
     common(f)
@@ -412,6 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fraction of held-out frames the calibrated margin accepts (default 0.99)")
     fm.add_argument("--folds", type=int, default=5, help="contiguous blocks held out when there is one file (default 5)")
     fm.add_argument("--axis", type=_axis_arg, default=None, help="rest axis X,Y,Z (default: from the file)")
+    fm.add_argument("--tol", type=float, default=0.0, help=TOL_HELP)
     fm.add_argument("--seed", type=int, default=0)
     common(fm)
     fm.set_defaults(func=cmd_fit_motion)

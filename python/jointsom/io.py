@@ -344,6 +344,8 @@ def _som_from_doc(doc, path, where):
         v = _field(params, k, path, f"{where}params.")
         kind_ = (int,) if k.endswith("period") or k == "max_epochs" else (int, float)
         kwargs[k] = _typed(v, kind_, f"{where}params.{k}", path, "an integer" if kind_ == (int,) else "a number")
+    # (`tol` came after schema version 2's first files, which lack it: 0, the paper's rule.)
+    kwargs["tol"] = _typed(params.get("tol", 0.0), (int, float), f"{where}params.tol", path, "a number in [0, 1)")
     kwargs["sign"] = _typed(_field(params, "sign", path, f"{where}params."), (str,), f"{where}params.sign", path,
                             "'nearest' or 'strict'")
     kwargs["align_signs"] = _typed(_field(params, "align_signs", path, f"{where}params."), (bool,),
@@ -413,7 +415,7 @@ def _learned_from_doc(doc, path):
     h = _typed(_field(doc, "h", path), (int, float), "h", path, "a number")
     cal = doc.get("calibration")
     try:
-        model = LearnedConstraint(*som.shape_, **kw, axis=axis, random_state=som.seed_)
+        model = LearnedConstraint(*som.shape_, **kw, axis=axis, tol=som.tol, random_state=som.seed_)
         model.axis_ = np.asarray(as_axis_checked(axis))
         model._build(som, np.ascontiguousarray(samples), np.asarray(owners, dtype=np.uint32))
     except ValueError as exc:

@@ -55,8 +55,17 @@ class LearnedConstraint:
         it is kept for the limb-direction views (:meth:`limbs`, plots), the
         swing/twist split and model files. For BVH joints it is the child
         bone's direction (:meth:`jointsom.motion.BvhMotion.rest_axis`).
-    random_state, progress
-        As :class:`QuaternionSOM`.
+    tol, random_state, progress
+        As :class:`QuaternionSOM`. ``tol`` (the map's convergence
+        tolerance, default 0: the paper's rule) matters for large training
+        sets: with about 20 or more samples per node (18,000+ on 30 x 30)
+        the paper's rule rarely holds and the map trains all 10,000 epochs
+        (34 s for 19,000 cone samples here, 150 s for 60,000). About 0.1% of
+        19,000 samples and 1.4% of 60,000 (4% of 200,000) keep changing node
+        at the final learning rate; ``tol=0.02`` stops those two fits at 50
+        and 62 epochs (0.6 s, 1.6 s) with the same ``is_valid`` on 100,000
+        test orientations. On small sets (5,000 and fewer) the paper's rule
+        does stop, and an early stop changes a few corrections.
 
     Attributes
     ----------
@@ -75,15 +84,17 @@ class LearnedConstraint:
     """
 
     def __init__(self, rows=30, cols=30, layers=1, *, k=16, margin=0.5, reach=4, max_iter=16,
-                 mode="learned", axis=X_AXIS, random_state=None, progress=False):
+                 mode="learned", axis=X_AXIS, tol=0.0, random_state=None, progress=False):
         self.rows, self.cols, self.layers = rows, cols, layers
+        self.tol = tol
         self.k, self.margin, self.reach, self.max_iter = k, margin, reach, max_iter
         self.mode = mode
         self.axis = axis
         self.random_state = random_state
         self.progress = progress
 
-    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "random_state", "progress")
+    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "tol", "random_state",
+               "progress")
 
     def get_params(self, deep=True):
         return {k: getattr(self, k) for k in self._PARAMS}
@@ -110,7 +121,7 @@ class LearnedConstraint:
         self.axis_ = np.asarray(as_axis(self.axis))
         data, _ = as_quats(q, scalar_first=scalar_first)
         data = align_hemisphere(data)
-        som = QuaternionSOM(self.rows, self.cols, self.layers, random_state=self.random_state,
+        som = QuaternionSOM(self.rows, self.cols, self.layers, tol=self.tol, random_state=self.random_state,
                             progress=self.progress).fit(data)
         owners = np.ascontiguousarray(som.training_winners_, dtype=np.uint32)
         self._build(som, data, owners)

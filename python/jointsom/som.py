@@ -81,6 +81,15 @@ class QuaternionSOM:
         i.e. 4, 2, 1, then the winner only).
     max_epochs : int
         Stop here if not converged (paper: 10,000).
+    tol : float
+        Convergence tolerance: an epoch at the final neighbourhood counts as
+        converged when at most ``tol * n`` of the ``n`` training rows changed
+        winner (paper: 0, none). With about 20 or more rows per node a few
+        rows on the borders between nodes keep changing at the final
+        learning rate, the paper's rule never holds and training runs all
+        ``max_epochs`` (minutes for 20,000+ rows on 900 nodes); ``tol`` of
+        about 1e-3 to 2e-2 stops it once settled (see ``n_epochs_``,
+        ``converged_``).
     init_range : float
         Initial weights uniform in ``(-init_range, init_range)`` (paper: 0.1).
     sign : {"nearest", "strict"}
@@ -104,9 +113,14 @@ class QuaternionSOM:
     n_epochs_ : int
     converged_ : bool
         Whether training stopped because no pattern's winner changed in an
-        epoch, counted only from the final neighbourhood of the schedule
+        epoch (at most ``tol * n``), counted only from the final neighbourhood of the schedule
         (radius 0: epoch 30 on), so that a small map covered by one
         neighbourhood does not stop as a single point.
+    changed_last_ : int
+        Training rows whose winner changed in the last epoch (after
+        :meth:`fit`; not stored in model files). When training ran all
+        ``max_epochs``, ``changed_last_ / n_train_`` is about the share that
+        keeps changing, a ``tol`` to stop at instead.
     seed_ : int
         The seed actually used.
     n_train_ : int
@@ -130,6 +144,7 @@ class QuaternionSOM:
         radius_factor=0.5,
         radius_period=10,
         max_epochs=10_000,
+        tol=0.0,
         init_range=0.1,
         sign="nearest",
         align_signs=True,
@@ -148,6 +163,7 @@ class QuaternionSOM:
         self.radius_factor = radius_factor
         self.radius_period = radius_period
         self.max_epochs = max_epochs
+        self.tol = tol
         self.init_range = init_range
         self.sign = sign
         self.align_signs = align_signs
@@ -156,7 +172,7 @@ class QuaternionSOM:
 
     # -- scikit-learn protocol -------------------------------------------------
     _PARAMS = (
-        "rows", "cols", "layers", *SCHEDULE_FIELDS, "max_epochs", "init_range",
+        "rows", "cols", "layers", *SCHEDULE_FIELDS, "max_epochs", "tol", "init_range",
         "sign", "align_signs", "random_state", "progress",
     )
 
@@ -189,6 +205,7 @@ class QuaternionSOM:
         }
         max_epochs = check_int(self.max_epochs, "max_epochs", 1)
         init_range = check_float(self.init_range, "init_range", 0.0, None, lo_open=True)
+        check_float(self.tol, "tol", 0.0, 1.0, hi_open=True)
         check_choice(self.sign, "sign", {"nearest", "strict"})
         return shape, schedule, max_epochs, init_range
 
@@ -214,7 +231,7 @@ class QuaternionSOM:
         bar = _Progress(self.progress, max_epochs, f"SOM {shape[0]}x{shape[1]}" + (f"x{shape[2]}" if shape[2] > 1 else ""))
         t0 = time.perf_counter()
         try:
-            som, summary = _core.Som.train(shape, schedule, max_epochs, init_range, data, seed, bar)
+            som, summary = _core.Som.train(shape, schedule, max_epochs, init_range, data, seed, bar, float(self.tol))
         finally:
             bar.close()
         self.fit_seconds_ = time.perf_counter() - t0
@@ -222,6 +239,7 @@ class QuaternionSOM:
         self.seed_ = seed
         self.n_epochs_ = int(summary["n_epochs"])
         self.converged_ = bool(summary["converged"])
+        self.changed_last_ = int(summary["changed_last"])
         self.training_winners_ = summary["winners"]
         self.n_train_ = len(data)
         self.n_features_in_ = 4

@@ -32,6 +32,23 @@ def test_fit_writes_a_loadable_model(files):
     np.testing.assert_array_equal(m.prototypes_, direct.prototypes_)
 
 
+def test_fit_tol_is_used_and_an_unsettled_fit_says_which_tol_would_stop_it(tmp_path):
+    # 5000 rows on a 10 x 10 map: some keep changing node at the final
+    # learning rate, so the paper's rule never stops it.
+    js.write_quaternions_csv(tmp_path / "t.csv", js.sample_cone(5000, 90, rng=4))
+    r = run("fit", tmp_path / "t.csv", "-o", tmp_path / "a.json", "--rows", 10, "--cols", 10, "--max-epochs", 120)
+    assert r.returncode == 0, r.stderr
+    assert "not converged:" in r.stderr and "--tol" in r.stderr, r.stderr
+    suggested = float(r.stderr.split("--tol ")[1].split()[0])
+    r = run("fit", tmp_path / "t.csv", "-o", tmp_path / "b.json", "--rows", 10, "--cols", 10, "--max-epochs", 120,
+            "--tol", suggested)
+    assert r.returncode == 0 and ", converged," in r.stderr, r.stderr
+    m = js.load_model(tmp_path / "b.json")
+    assert m.tol == suggested and m.converged_ and m.n_epochs_ < 120
+    r = run("fit", tmp_path / "t.csv", "-o", tmp_path / "c.json", "--tol", 1.5)
+    assert r.returncode != 0 and "tol" in r.stderr and not (tmp_path / "c.json").exists()
+
+
 def test_check_prints_winner_and_distance_per_row(files):
     r = run("check", files / "model.json", files / "test.npy")
     assert r.returncode == 0, r.stderr

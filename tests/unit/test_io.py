@@ -25,6 +25,21 @@ def test_model_round_trip_is_exact(model, tmp_path):
     assert doc["format"] == "jointsom-model" and doc["schema_version"] == 2 and doc["quaternion_order"] == "xyzw"
 
 
+def test_tol_is_saved_and_older_files_without_it_read_as_the_paper_rule(tmp_path):
+    data = js.sample_cone(400, 90, rng=9)
+    p = tmp_path / "m.json"
+    js.QuaternionSOM(6, 5, tol=0.01, random_state=9).fit(data).save(p)
+    assert js.QuaternionSOM.load(p).tol == 0.01
+    doc = json.loads(p.read_text())
+    del doc["params"]["tol"]
+    p.write_text(json.dumps(doc))
+    assert js.QuaternionSOM.load(p).tol == 0.0
+    lp = tmp_path / "l.json"
+    js.LearnedConstraint(6, 5, tol=0.01, random_state=9).fit(data).save(lp)
+    loaded = js.LearnedConstraint.load(lp)
+    assert loaded.tol == 0.01 and loaded.som_.tol == 0.01
+
+
 def _broken(model, tmp_path, edit):
     p = tmp_path / "m.json"
     model.save(p)
@@ -48,6 +63,8 @@ def _broken(model, tmp_path, edit):
         (lambda d: d.update(format="other"), r"`format` is 'other'"),
         (lambda d: d["params"].update(lr_factor=3.0), r"lr_factor"),
         (lambda d: d["training"].pop("seed"), r"missing field `training.seed`"),
+        (lambda d: d["params"].update(tol=2.0), r"tol"),
+        (lambda d: d["params"].update(tol="x"), r"`params.tol` is 'x'"),
     ],
 )
 def test_broken_model_files_name_the_field(model, tmp_path, edit, match):

@@ -3,6 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jointsom as js
+from jointsom import _core
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +50,26 @@ def test_small_map_spreads_instead_of_stopping_as_one_point(cone_data):
     assert m.n_epochs_ > 30
     assert np.ptp(m.prototypes_, axis=0).max() > 0.3
     assert len(np.unique(m.training_winners_)) > 8
+
+
+def test_tol_stops_training_that_the_paper_rule_never_stops():
+    # 50 rows per node: at the final learning rate some rows on the borders
+    # between nodes change winner every epoch, so the paper's rule (none)
+    # never holds; a tolerance stops at the first settled epoch, and the map
+    # is the strict run cut there.
+    data = js.sample_cone(5000, 90, rng=4)
+    strict = js.QuaternionSOM(10, 10, random_state=0, max_epochs=150).fit(data)
+    assert strict.n_epochs_ == 150 and not strict.converged_
+    loose = js.QuaternionSOM(10, 10, tol=0.02, random_state=0, max_epochs=150).fit(data)
+    changes = []  # the same run's winner changes per epoch, from the binding's progress callback
+    _core.Som.train(*loose._checked_params(), data, loose.seed_, lambda e, m, lr, r, c: changes.append(c) or True, 0.02)
+    assert loose.converged_ and 30 < loose.n_epochs_ < 150
+    first = next(t for t in range(30, len(changes)) if changes[t] <= 0.02 * len(data))
+    assert loose.n_epochs_ == first + 1
+    cut = js.QuaternionSOM(10, 10, random_state=0, max_epochs=loose.n_epochs_).fit(data)
+    np.testing.assert_array_equal(loose.prototypes_, cut.prototypes_)
+    learned = js.LearnedConstraint(10, 10, tol=0.02, random_state=0).fit(data)
+    assert learned.som_.tol == 0.02 and learned.som_.n_epochs_ == loose.n_epochs_
 
 
 def test_max_epochs_caps_training(cone_data):
@@ -119,6 +140,10 @@ def test_not_fitted():
         (dict(sign="both"), "sign"),
         (dict(random_state="seed"), "random_state"),
         (dict(lr_min=0.9, lr_initial=0.5), "lr_min"),
+        (dict(tol=1.0), "tol"),
+        (dict(tol=-0.01), "tol"),
+        (dict(tol=float("nan")), "tol"),
+        (dict(tol="0.1"), "tol as a real number"),
     ],
 )
 def test_bad_parameters_raise_at_fit(kwargs, match, cone_data):

@@ -13,7 +13,9 @@
 //!   `floor(radius)` moves `w += lr * (x - w)`;
 //! * `lr` and `radius` follow the stepped [`Schedule`];
 //! * training stops after an epoch `t >= 1` in which no pattern's winner
-//!   differs from the previous epoch (converged), or after `max_epochs`;
+//!   differs from the previous epoch (converged; at most `tol * n` of them
+//!   with a tolerance [`SomParams::tol`], 0 in the paper), or after
+//!   `max_epochs`;
 //!   only once the neighbourhood has shrunk to its final size
 //!   ([`Schedule::final_neighbourhood`]). Before that, a map whose every
 //!   neighbourhood covers it (sides up to 5 at radius 4) moves as one
@@ -227,6 +229,14 @@ pub struct SomParams {
     pub max_epochs: usize,
     /// Initial weights are uniform in `(-init_range, init_range)` (paper: 0.1).
     pub init_range: f64,
+    /// Convergence tolerance: an epoch at the final neighbourhood counts
+    /// as converged when at most `tol * n` of the `n` patterns changed
+    /// winner (paper: 0, no pattern). With many patterns per node (about
+    /// 20 and more) a few patterns on the borders between nodes keep
+    /// changing at the final learning rate, so the paper's rule never
+    /// holds and training runs to `max_epochs`; a tolerance of about 1e-3
+    /// to 2e-2 (the share that keeps changing) stops it once settled.
+    pub tol: f64,
 }
 
 impl Default for SomParams {
@@ -237,6 +247,7 @@ impl Default for SomParams {
             schedule: Schedule::default(),
             max_epochs: 10_000,
             init_range: 0.1,
+            tol: 0.0,
         }
     }
 }
@@ -265,6 +276,9 @@ impl SomParams {
         }
         if !(self.init_range.is_finite() && self.init_range > 0.0) {
             return Err(invalid("init_range", "a finite number > 0", self.init_range));
+        }
+        if !(self.tol.is_finite() && (0.0..1.0).contains(&self.tol)) {
+            return Err(invalid("tol", "a number in [0, 1) (0: the paper's rule, no winner changes)", self.tol));
         }
         Ok(())
     }
@@ -310,7 +324,8 @@ pub struct EpochReport {
 pub struct TrainSummary {
     /// Epochs run.
     pub n_epochs: usize,
-    /// Whether training stopped because no winner changed.
+    /// Whether training stopped because no winner changed (at most
+    /// `tol * n`).
     pub converged: bool,
     /// Winners that changed in the last epoch.
     pub changed_last: usize,
@@ -872,7 +887,7 @@ pub fn train_with_kernel(
         if !progress(&report) {
             return Err(Error::Cancelled);
         }
-        if t >= 1 && changed == 0 && params.at_final_neighbourhood(t) {
+        if t >= 1 && changed as f64 <= params.tol * n as f64 && params.at_final_neighbourhood(t) {
             summary.converged = true;
             break;
         }
@@ -884,6 +899,35 @@ pub fn train_with_kernel(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tolerance_stops_training_that_the_paper_rule_never_stops() {
+        // 50 patterns per node: at the final learning rate some patterns on
+        // the borders between nodes change winner in every epoch.
+        let data = crate::synthetic::spiral_cap(5000, 1.2);
+        let strict = SomParams { lattice: Lattice::grid(10, 10), max_epochs: 150, ..SomParams::default() };
+        let (_, s) = train(&strict, &data, 4, &mut |_| true).unwrap();
+        assert!(!s.converged && s.n_epochs == 150 && s.changed_last > 0, "{:?}", (s.converged, s.changed_last));
+        let tol = 0.02;
+        let loose = SomParams { tol, ..strict };
+        let mut changes = Vec::new();
+        let (som, s) = train(&loose, &data, 4, &mut |r| {
+            changes.push(r.changed);
+            true
+        })
+        .unwrap();
+        assert!(s.converged && s.n_epochs < 150, "{} epochs", s.n_epochs);
+        // It stops at the first epoch at the final neighbourhood within
+        // the tolerance, and is the strict run cut there, bit for bit.
+        let first = (1..changes.len()).find(|&t| changes[t] as f64 <= tol * 5000.0 && loose.at_final_neighbourhood(t)).unwrap();
+        assert_eq!((first + 1, s.changed_last), (s.n_epochs, changes[first]));
+        let (cut, _) = train(&SomParams { max_epochs: s.n_epochs, ..strict }, &data, 4, &mut |_| true).unwrap();
+        assert_eq!(som.prototypes(), cut.prototypes());
+        for bad in [-0.1, 1.0, f64::NAN] {
+            let e = SomParams { tol: bad, ..strict }.check().unwrap_err().to_string();
+            assert!(e.contains("tol"), "{e}");
+        }
+    }
 
     #[test]
     fn small_maps_do_not_stop_while_one_neighbourhood_covers_them() {

@@ -133,7 +133,7 @@ fn som_params(lattice: Lattice) -> SomParams {
         radius_factor: 0.5,
         radius_period: 5,
     };
-    SomParams { lattice, schedule, max_epochs: 80, init_range: 0.1 }
+    SomParams { lattice, schedule, max_epochs: 80, init_range: 0.1, tol: 0.0 }
 }
 
 /// The number of distinct prototypes (bitwise).

@@ -433,9 +433,10 @@ impl PySom {
 
     /// Trains a map. `schedule` holds the eight Schedule fields; `progress`
     /// is None or a callable taking (epoch, max_epochs, lr, radius, changed)
-    /// and returning a truthy value to go on. Returns (Som, summary dict).
+    /// and returning a truthy value to go on; `tol` the convergence
+    /// tolerance (`SomParams::tol`). Returns (Som, summary dict).
     #[staticmethod]
-    #[pyo3(signature = (shape, schedule, max_epochs, init_range, data, seed, progress=None))]
+    #[pyo3(signature = (shape, schedule, max_epochs, init_range, data, seed, progress=None, tol=0.0))]
     #[allow(clippy::too_many_arguments)]
     fn train<'py>(
         py: Python<'py>,
@@ -446,6 +447,7 @@ impl PySom {
         data: PyReadonlyArray2<'py, f64>,
         seed: u64,
         progress: Option<Py<PyAny>>,
+        tol: f64,
     ) -> PyResult<(PySom, Bound<'py, PyDict>)> {
         let get_f = |k: &str| -> PyResult<f64> {
             schedule
@@ -473,6 +475,7 @@ impl PySom {
             },
             max_epochs,
             init_range,
+            tol,
         };
         let data = quats(&data, "data")?;
         let mut py_err: Option<PyErr> = None;

@@ -277,12 +277,13 @@ struct SampleLists {
 /// rows).
 const TILE_REACH: usize = 2;
 
-/// Most samples for which [`SampleLists`] are built (by brute force, in
-/// O(n^2): about 45 ms at 5,000 samples, 120 ms at 10,000 and 370 ms at
-/// 20,000 on the benchmark machine, most of the constraint's construction,
-/// which is 1.6 s at 100,000 samples without lists); larger sets search
-/// every query's reach box.
-const LIST_SAMPLES: usize = 20_000;
+/// Most samples for which [`SampleLists`] are built (node by node, pruned
+/// by the node balls; the whole constraint's construction takes 36 ms at
+/// 5,000 samples, 0.13 s at 20,000, 0.58 s at 60,000 and 2.5 s at 200,000
+/// on the benchmark machine's 2 cores, where the brute-force lists alone
+/// took 0.37 s at 20,000). The lists take 512 bytes per sample (100 MB
+/// at this bound); larger sets search every query's reach box.
+const LIST_SAMPLES: usize = 200_000;
 
 /// Entries per sample in [`SampleLists`] (64 against 48: 1-2% faster
 /// corrections on the benchmark's cone; 32: 7% slower).
@@ -1069,14 +1070,22 @@ impl LearnedConstraint {
         let half = c.locality / 2.0;
         c.half_locality = (half < std::f64::consts::FRAC_PI_2).then(|| (half.cos(), half.sin()));
         c.cuts = c.shortcuts();
-        c.boundary = (0..c.samples.len())
-            .filter(|&i| {
-                let x = c.samples[i];
-                let t = c.local_tangents_excluding(x, Some(i as u32));
-                min_norm_point(&t).is_none_or(|(p, _)| p.norm() > INSIDE * c.h)
+        c.boundary = {
+            use rayon::prelude::*;
+            let c = &c;
+            // (In parallel; the order stays the samples'.)
+            crate::parallel::install(|| {
+                (0..c.samples.len())
+                    .into_par_iter()
+                    .filter(|&i| {
+                        let x = c.samples[i];
+                        let t = c.local_tangents_excluding(x, Some(i as u32));
+                        min_norm_point(&t).is_none_or(|(p, _)| p.norm() > INSIDE * c.h)
+                    })
+                    .map(|i| c.samples[i])
+                    .collect()
             })
-            .map(|i| c.samples[i])
-            .collect();
+        };
         Ok(c)
     }
 
@@ -1226,8 +1235,8 @@ impl LearnedConstraint {
         list.iter().take_while(|r| r.1 <= reach).all(|&(u, _)| sign_free_dist2(y, self.som.prototype(u as usize)).sqrt() > far)
     }
 
-    /// [`SampleLists`] by brute force over all pairs, in parallel; none
-    /// (`len` 0) above [`LIST_SAMPLES`] samples or for non-unit samples.
+    /// [`SampleLists`] in parallel ([`Self::list_of`]); none (`len` 0)
+    /// above [`LIST_SAMPLES`] samples or for non-unit samples.
     fn sample_lists(&self) -> SampleLists {
         use rayon::prelude::*;
         let n = self.samples.len();
@@ -1266,28 +1275,88 @@ impl LearnedConstraint {
     /// Sample `i`'s list: its `len` smallest keys `-|s_i.x|` over the
     /// other samples (ties by index), ascending, as indices and chords
     /// rounded down. A running threshold keeps the candidates at or below
-    /// it, cut back to `len` whenever `4 len` have gathered; `block(o, thr)`
-    /// gives the keys of samples `o..o + 8` (by node) and the lanes at or
-    /// below `thr`.
+    /// it, cut back to `len` whenever `4 len` have gathered; `block(o, end,
+    /// thr)` gives the keys of samples `o..min(o + 8, end)` (by node) and
+    /// the lanes at or below `thr`. Only the nodes that can hold a list
+    /// entry are read (see below).
     #[inline(always)]
-    fn list_of(&self, i: usize, len: usize, block: impl Fn(usize, f64) -> ([f64; 8], u8)) -> (Vec<u32>, Vec<f32>) {
+    fn list_of(&self, i: usize, len: usize, block: impl Fn(usize, usize, f64) -> ([f64; 8], u8)) -> (Vec<u32>, Vec<f32>) {
         let b = &self.by_node;
-        let n = b.x.len();
         let by = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let mut keys: Vec<(f64, u32)> = Vec::with_capacity(4 * len + 1);
         let mut thr = f64::INFINITY;
-        for o in (0..n).step_by(8) {
-            let (kb, mut hit) = block(o, thr);
-            while hit != 0 {
-                let l = hit.trailing_zeros() as usize;
-                hit &= hit - 1;
-                let j = b.index[o + l];
-                if kb[l] <= thr && j as usize != i {
-                    keys.push((kb[l], j));
-                    if keys.len() >= 4 * len {
-                        keys.select_nth_unstable_by(len - 1, by);
-                        keys.truncate(len);
-                        thr = keys[len - 1].0;
+        // (A function inlined, not a closure, so that an AVX-512 `block`
+        // stays in its caller's code.)
+        #[inline(always)]
+        fn scan(
+            block: &impl Fn(usize, usize, f64) -> ([f64; 8], u8),
+            index: &[u32],
+            (i, len): (usize, usize),
+            keys: &mut Vec<(f64, u32)>,
+            thr: &mut f64,
+            (start, end): (usize, usize),
+        ) {
+            let by = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            for o in (start..end).step_by(8) {
+                let (kb, mut hit) = block(o, end, *thr);
+                while hit != 0 {
+                    let l = hit.trailing_zeros() as usize;
+                    hit &= hit - 1;
+                    let j = index[o + l];
+                    if kb[l] <= *thr && j as usize != i {
+                        keys.push((kb[l], j));
+                        if keys.len() >= 4 * len {
+                            keys.select_nth_unstable_by(len - 1, by);
+                            keys.truncate(len);
+                            *thr = keys[len - 1].0;
+                        }
+                    }
+                }
+            }
+        }
+        // The nodes nearest sample i's on the lattice, in growing boxes
+        // until they hold more than `len` samples; then, with the `len`-th
+        // key found so far as the bound, every other node whose ball comes
+        // within it (`ball_mask`: a node left out holds only samples whose
+        // key is above the bound, see `scan_mask`). The same list as a scan
+        // of every sample.
+        let l = self.som.lattice();
+        let (r0, c0, y0) = l.coords(self.owner[i] as usize);
+        let span = l.rows.max(l.cols).max(l.layers);
+        let mut radius = 0;
+        let boxed = |radius: usize| {
+            let lo = |v: usize| v.saturating_sub(radius);
+            let (ra, rb, ca, cb, ya, yb) =
+                (lo(r0), (r0 + radius).min(l.rows - 1), lo(c0), (c0 + radius).min(l.cols - 1), lo(y0), (y0 + radius).min(l.layers - 1));
+            (ya..=yb).flat_map(move |y| (ra..=rb).map(move |r| ((y * l.rows + r) * l.cols + ca, (y * l.rows + r) * l.cols + cb + 1)))
+        };
+        while radius + 1 < span && boxed(radius).map(|(a, e)| b.start[e] - b.start[a]).sum::<usize>() <= len {
+            radius += 1;
+        }
+        for (a, e) in boxed(radius) {
+            scan(&block, &b.index, (i, len), &mut keys, &mut thr, (b.start[a], b.start[e]));
+        }
+        if radius + 1 < span {
+            if len < keys.len() {
+                keys.select_nth_unstable_by(len - 1, by);
+                keys.truncate(len);
+                thr = keys[len - 1].0;
+            }
+            let p = self.samples[i];
+            let qq = p.norm_squared();
+            let t = mask_radius(qq, thr);
+            let nodes = l.len();
+            let within = |u: usize| {
+                let (r, c, y) = l.coords(u);
+                r.abs_diff(r0) <= radius && c.abs_diff(c0) <= radius && y.abs_diff(y0) <= radius
+            };
+            for first in (0..nodes).step_by(64) {
+                let mut m = if t.is_finite() { self.ball_mask(p, qq, first, (nodes - first).min(64), t) } else { u64::MAX >> (64 - (nodes - first).min(64)) };
+                while m != 0 {
+                    let u = first + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    if !within(u) {
+                        scan(&block, &b.index, (i, len), &mut keys, &mut thr, (b.start[u], b.start[u + 1]));
                     }
                 }
             }
@@ -1314,11 +1383,10 @@ impl LearnedConstraint {
     fn list_of_plain(&self, i: usize, len: usize) -> (Vec<u32>, Vec<f32>) {
         let b = &self.by_node;
         let p = self.samples[i];
-        let n = b.x.len();
-        self.list_of(i, len, |o, thr| {
+        self.list_of(i, len, |o, end, thr| {
             let mut kb = [f64::INFINITY; 8];
             let mut hit = 0u8;
-            for (l, key) in kb.iter_mut().enumerate().take(n - o) {
+            for (l, key) in kb.iter_mut().enumerate().take(end - o) {
                 let t = o + l;
                 *key = -(p.x * b.x[t] + p.y * b.y[t] + p.z * b.z[t] + p.w * b.w[t]).abs();
                 hit |= u8::from(*key <= thr) << l;
@@ -1338,11 +1406,10 @@ impl LearnedConstraint {
         use std::arch::x86_64::*;
         let b = &self.by_node;
         let p = self.samples[i];
-        let n = b.x.len();
         let (px, py, pz, pw) = (_mm512_set1_pd(p.x), _mm512_set1_pd(p.y), _mm512_set1_pd(p.z), _mm512_set1_pd(p.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        self.list_of(i, len, #[inline(always)] |o, thr| {
-            let lanes: u8 = if n - o >= 8 { 0xFF } else { (1u8 << (n - o)) - 1 };
+        self.list_of(i, len, #[inline(always)] |o, end, thr| {
+            let lanes: u8 = if end - o >= 8 { 0xFF } else { (1u8 << (end - o)) - 1 };
             // SAFETY: AVX-512F (this function's); masked-off lanes are not
             // read.
             unsafe {
@@ -1875,6 +1942,12 @@ impl LearnedConstraint {
         if !t.is_finite() {
             return all;
         }
+        self.ball_mask(q, qq, first, count, t)
+    }
+
+    /// Which of the nodes `first..first + count` (at most 64) have balls
+    /// within chord `t` of `q` (`scan_mask`'s test), as bits.
+    fn ball_mask(&self, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
         let nb = &self.nodes;
         let mut m = 0u64;
         for i in 0..count {
@@ -3090,10 +3163,42 @@ mod tests {
     }
 
     #[test]
+    fn lists_are_built_for_large_sets_and_hold_the_nearest() {
+        // 30,000 samples (past the brute-force build's old limit of 20,000)
+        // on a 12 x 12 map, about 200 per node: the first box is the
+        // sample's own node, the rest comes through the node balls.
+        let data = cone_data(30_000, 1.2);
+        let sp = SomParams { lattice: Lattice::grid(12, 12), max_epochs: 40, ..SomParams::default() };
+        let (som, summary) = train(&sp, &data, 3, &mut |_| true).unwrap();
+        let c = LearnedConstraint::new(som, data.clone(), &summary.winners, LearnedParams::default()).unwrap();
+        let len = c.lists.len;
+        assert_eq!(len, LIST_LEN);
+        for i in (0..data.len()).step_by(997) {
+            let mut all: Vec<(f64, u32)> =
+                (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
+            all.select_nth_unstable_by(len, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let mut want: Vec<(f64, u32)> = all[..len].to_vec();
+            want.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let want: Vec<u32> = want.iter().map(|p| p.1).collect();
+            assert_eq!(&c.lists.index[i * len..(i + 1) * len], &want[..], "sample {i}");
+        }
+    }
+
+    #[test]
     fn lists_hold_each_samples_nearest_with_chords_rounded_down() {
-        let mut data = cone_data(700, 1.1);
-        data.extend_from_within(0..50);
-        let c = fitted(LearnedParams::default(), &data, Lattice::grid(8, 8));
+        // (Lists are built node by node, pruned by the node balls: on a 2-D
+        // and a 3-D lattice, with duplicate samples (ties), and on a map
+        // whose first box is the whole lattice.)
+        let mut cone = cone_data(700, 1.1);
+        cone.extend_from_within(0..50);
+        let mut twist = random_quats(900, 5);
+        for q in &mut twist {
+            if q.w < 0.0 {
+                *q = -*q;
+            }
+        }
+        for (data, lattice) in [(cone.clone(), Lattice::grid(8, 8)), (twist, Lattice::cube(4, 4, 4)), (cone[..100].to_vec(), Lattice::grid(2, 2))] {
+        let c = fitted(LearnedParams::default(), &data, lattice);
         let len = c.lists.len;
         assert_eq!(len, LIST_LEN);
         for i in 0..data.len() {
@@ -3115,6 +3220,7 @@ mod tests {
             }
             let beyond = all[len..].iter().map(|p| sign_free_dist2(data[i], data[p.1 as usize]).sqrt());
             assert!(beyond.fold(f64::INFINITY, f64::min) >= f64::from(rad[len - 1]));
+        }
         }
     }
 

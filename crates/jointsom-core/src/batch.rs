@@ -86,18 +86,31 @@ pub fn morton_key(q: &Quat) -> u32 {
 /// consecutive rows mostly close, as a recording's frames are) are mapped
 /// as they come.
 pub fn map_coherent<U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&Quat) -> U + Sync + Send) -> Vec<U> {
+    map_coherent_with(q, |_: &mut (), r| f(r))
+}
+
+/// [`map_coherent`] with a state per parallel task (`S::default()` at its
+/// start), passed to `f` with each row in the order the task maps them:
+/// what one row leaves for the next (a hint), for `f` whose results do
+/// not depend on the state.
+pub fn map_coherent_with<S: Default, U: Send + Sync + Copy + Default>(
+    q: &[Quat],
+    f: impl Fn(&mut S, &Quat) -> U + Sync + Send,
+) -> Vec<U> {
     let n = q.len();
-    if n < COHERENT_MIN {
-        return map(q, f);
-    }
-    if already_coherent(q) {
-        return map(q, f);
+    if n < COHERENT_MIN || already_coherent(q) {
+        return map_with(q, &f);
     }
     let mut out = vec![U::default(); n];
     for (o, c) in out.chunks_mut(COHERENT_BLOCK).zip(q.chunks(COHERENT_BLOCK)) {
         coherent_block(c, &f, o);
     }
     out
+}
+
+/// [`map`] with a state per parallel task, as [`map_coherent_with`].
+fn map_with<T: Sync, S: Default, U: Send>(a: &[T], f: &(impl Fn(&mut S, &T) -> U + Sync + Send)) -> Vec<U> {
+    a.par_iter().with_min_len(MIN_CHUNK).map_init(S::default, |s, x| f(s, x)).collect()
 }
 
 /// Whether the rows are already in a cache-friendly order (a recording's
@@ -126,7 +139,7 @@ fn already_coherent(q: &[Quat]) -> bool {
 /// gathered in that order, `f` on them in parallel, the results put back
 /// in place. (`f` reads and writes in sequence: reading the block at
 /// random while `f` ran evicted the model from cache.)
-fn coherent_block<U: Send + Sync + Copy>(q: &[Quat], f: &(impl Fn(&Quat) -> U + Sync + Send), out: &mut [U]) {
+fn coherent_block<S: Default, U: Send + Sync + Copy>(q: &[Quat], f: &(impl Fn(&mut S, &Quat) -> U + Sync + Send), out: &mut [U]) {
     const HALF: u32 = COHERENT_BITS / 2;
     let keys: Vec<u32> = q.par_iter().with_min_len(MIN_CHUNK).map(|r| morton_key(r) >> (30 - COHERENT_BITS)).collect();
     let pass = |from: &mut dyn Iterator<Item = u32>, digit: &dyn Fn(u32) -> usize, order: &mut [u32]| {
@@ -150,7 +163,7 @@ fn coherent_block<U: Send + Sync + Copy>(q: &[Quat], f: &(impl Fn(&Quat) -> U + 
     pass(&mut low.iter().copied(), &|k| (k >> HALF) as usize, &mut order);
     drop(low);
     let sorted: Vec<Quat> = order.par_iter().with_min_len(MIN_CHUNK).map(|&i| q[i as usize]).collect();
-    let res: Vec<U> = map(&sorted, f);
+    let res: Vec<U> = map_with(&sorted, f);
     for (&i, r) in order.iter().zip(&res) {
         out[i as usize] = *r;
     }

@@ -923,6 +923,20 @@ fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
     out.len = (out.len + 1).min(k);
 }
 
+/// What one query of a batch leaves for the next (see
+/// [`LearnedConstraint::test`]): a sample near it when it was valid.
+/// Any value gives the same answers; a good one saves the winner search.
+#[derive(Clone, Copy, Debug)]
+struct Hint {
+    sample: u32,
+}
+
+impl Default for Hint {
+    fn default() -> Self {
+        Hint { sample: u32::MAX }
+    }
+}
+
 /// What [`LearnedConstraint::test`] found. (The invalid variant carries a
 /// `Nearest`, under 1 KiB, by value: one per query, no allocation.)
 #[allow(clippy::large_enum_variant)]
@@ -2636,7 +2650,7 @@ impl LearnedConstraint {
     /// A `true` is what the full test would answer, without `q`'s
     /// neighbour search (most valid queries are within the hull of the
     /// samples around their nearest own sample).
-    fn list_proves_valid(&self, q: Quat, win: usize, p: u32) -> bool {
+    fn list_proves_valid(&self, q: Quat, win: Option<usize>, p: u32, hint: &mut Hint) -> bool {
         let len = self.lists.len;
         if len == 0 || self.coord.is_empty() {
             return false;
@@ -2645,18 +2659,33 @@ impl LearnedConstraint {
         if inside == 0.0 {
             return false;
         }
-        let (r, c, y) = self.som.lattice().coords(win);
-        let wc = (r | c << 10 | y << 20) as u32;
+        // Candidates: in the winner's reach box; without a winner, owned
+        // by a node that is provably in it (`winner_near`).
+        let wc = win.map(|win| {
+            let (r, c, y) = self.som.lattice().coords(win);
+            (r | c << 10 | y << 20) as u32
+        });
+        let candidate = |j: u32| match wc {
+            Some(wc) => self.in_box(j, wc),
+            None => self.winner_near(q, self.owner[j as usize] as usize),
+        };
         let local = |j: u32| self.half_locality.is_none_or(|(cl, _)| q.dot(self.samples[j as usize]).abs() >= cl + 1e-9);
         let base = p as usize * len;
         let mut idx = [0u32; LIST_PROOF + 1];
         let mut n = 0;
+        // (The nearest of them is the next query's hint.)
+        let mut nearest = (f64::INFINITY, p);
         for &j in std::iter::once(&p).chain(&self.lists.index[base..base + LIST_PROOF.min(len)]) {
-            if sign_free_dist2(q, self.samples[j as usize]) < inside && self.in_box(j, wc) && local(j) {
+            let d = sign_free_dist2(q, self.samples[j as usize]);
+            if d < inside && local(j) && candidate(j) {
                 idx[n] = j;
                 n += 1;
+                if d < nearest.0 {
+                    nearest = (d, j);
+                }
             }
         }
+        hint.sample = nearest.1;
         // At least a triangle (a hull of fewer points rarely reaches q).
         if n < 3 {
             return false;
@@ -2695,13 +2724,31 @@ impl LearnedConstraint {
     }
 
     pub fn is_valid(&self, q: Quat) -> bool {
-        matches!(self.test(q), Test::Valid)
+        matches!(self.test(q, &mut Hint::default()), Test::Valid)
     }
 
     /// [`Self::is_valid`], keeping for an invalid `q` what the test
     /// computed on the way (its k nearest, its hull offset) for
-    /// [`Self::correct`] to reuse.
-    fn test(&self, q: Quat) -> Test {
+    /// [`Self::correct`] to reuse. With a `hint` (a sample near the
+    /// previous query of a batch, left when that one was valid), first the
+    /// list proof from it, which needs no winner search (its candidates
+    /// are proved by [`Self::winner_near`]); then the search. The hint
+    /// becomes a sample near `q` if `q` is valid, none otherwise (so that
+    /// a run of invalid queries does not try it). The answer is the same
+    /// whatever the hint.
+    fn test(&self, q: Quat, hint: &mut Hint) -> Test {
+        if (hint.sample as usize) < self.samples.len() && self.list_proves_valid(q, None, hint.sample, hint) {
+            return Test::Valid;
+        }
+        let mut next = Hint::default();
+        let t = self.test_searched(q, &mut next);
+        *hint = if matches!(t, Test::Valid) { next } else { Hint::default() };
+        t
+    }
+
+    /// [`Self::test`] from the winner search on, leaving in `next` a
+    /// sample near `q` (its winner's own nearest, or its nearest).
+    fn test_searched(&self, q: Quat, next: &mut Hint) -> Test {
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL;
         // Shortcuts that the full test would confirm: the hull distance is
         // at most the nearest sample's angle `d1` (a vertex of the hull)
@@ -2720,7 +2767,8 @@ impl LearnedConstraint {
         }
         let own = self.nearest_own(q, win.index as usize);
         if let Some(j) = own {
-            if cuts.accept.admits(q, self.samples[j as usize]) || self.list_proves_valid(q, win.index as usize, j) {
+            next.sample = j;
+            if cuts.accept.admits(q, self.samples[j as usize]) || self.list_proves_valid(q, Some(win.index as usize), j, next) {
                 return Test::Valid;
             }
         }
@@ -2731,6 +2779,7 @@ impl LearnedConstraint {
         if near.len == 0 {
             return Test::Invalid { win: win.index as usize, near: Some(near), offset: None };
         }
+        next.sample = near.index[0];
         let nearest = self.samples[near.index[0] as usize];
         if cuts.accept.admits(q, nearest) {
             return Test::Valid;
@@ -2766,12 +2815,12 @@ impl LearnedConstraint {
     /// [`Self::is_valid`] over many quaternions, in parallel (in Morton
     /// order, see [`crate::batch::map_coherent`]; results in input order).
     pub fn is_valid_all(&self, qs: &[Quat]) -> Vec<bool> {
-        crate::batch::map_coherent(qs, |q| self.is_valid(*q))
+        crate::batch::map_coherent_with(qs, |h, q| matches!(self.test(*q, h), Test::Valid))
     }
 
     /// [`Self::correct`] over many quaternions, likewise.
     pub fn correct_all(&self, qs: &[Quat]) -> Vec<Quat> {
-        crate::batch::map_coherent(qs, |q| self.correct(*q))
+        crate::batch::map_coherent_with(qs, |h, q| self.correct_hinted(*q, h))
     }
 
     /// The samples marked as lying on the learned boundary.
@@ -2799,7 +2848,12 @@ impl LearnedConstraint {
     /// `q`. If the steps do not reach the region, the
     /// nearest training sample is returned (always valid data).
     pub fn correct(&self, q: Quat) -> Quat {
-        let Test::Invalid { win, near, offset } = self.test(q) else {
+        self.correct_hinted(q, &mut Hint::default())
+    }
+
+    /// [`Self::correct`] with a [`Self::test`] hint.
+    fn correct_hinted(&self, q: Quat, hint: &mut Hint) -> Quat {
+        let Test::Invalid { win, near, offset } = self.test(q, hint) else {
             return q;
         };
         // The first step's neighbours and offset as the test left them (the
@@ -3159,6 +3213,32 @@ mod tests {
             let (h, loc) = (nn[nn.len() / 2], kth[kth.len() * 95 / 100]);
             assert!((c.h() - h).abs() <= 1e-12 * h, "{lattice:?}: h {} against {h}", c.h());
             assert!((c.locality() - loc).abs() <= 1e-12 * loc, "{lattice:?}: locality {} against {loc}", c.locality());
+        }
+    }
+
+    #[test]
+    fn batches_answer_as_single_queries_whatever_the_hints() {
+        // 12,000 queries (Morton-ordered in batches, each task's hint passed
+        // from query to query), in random order and already in order (the
+        // hint then follows the input), near the data and anywhere: the
+        // same validity and corrections, bit for bit, as one at a time
+        // (which use no hint).
+        let data = cone_data(3000, 1.0);
+        let c = fitted(LearnedParams::default(), &data, Lattice::grid(16, 16));
+        let mut qs = random_quats(6000, 61);
+        qs.extend(random_quats(6000, 62).iter().zip(data.iter().cycle()).map(|(r, &s)| {
+            let d = s.rotate(Vec3::X);
+            Quat::shortest_arc(Vec3::X, (d + Vec3::new(r.x, r.y, r.z).scale(2.0 * c.h)).try_normalize().unwrap())
+        }));
+        let mut sorted = qs.clone();
+        sorted.sort_by_key(crate::batch::morton_key);
+        for set in [&qs, &sorted] {
+            let valid: Vec<bool> = set.iter().map(|&q| c.is_valid(q)).collect();
+            assert!(valid.iter().filter(|&&v| v).count() > 3000);
+            assert_eq!(c.is_valid_all(set), valid);
+            let bits = |q: Quat| q.to_array().map(f64::to_bits);
+            let fixed: Vec<[u64; 4]> = set.iter().map(|&q| bits(c.correct(q))).collect();
+            assert_eq!(c.correct_all(set).into_iter().map(bits).collect::<Vec<_>>(), fixed);
         }
     }
 
@@ -3585,19 +3665,28 @@ mod tests {
                 let phi = i as f64 * 2.399_963_229_728_653;
                 Quat::shortest_arc(Vec3::X, Vec3::new(cx, r * phi.cos(), r * phi.sin()))
             }));
-            let (mut proved, mut valid) = (0, 0);
+            let (mut proved, mut valid, mut hinted) = (0, 0, 0);
             for q in queries {
                 let win = c.som.winner(q, SignMode::Nearest).index as usize;
                 let Some(p) = c.nearest_own(q, win) else { continue };
                 let full = c.hull_distance(q) <= lim;
                 valid += usize::from(full);
-                if c.list_proves_valid(q, win, p) {
+                if c.list_proves_valid(q, Some(win), p, &mut Hint::default()) {
                     proved += 1;
                     assert!(full, "k {k} margin {margin}, {q:?}: hull distance {} against {lim}", c.hull_distance(q));
+                }
+                // Without the winner (a batch's hint: any pivot near q,
+                // candidates proved by `winner_near`).
+                for pivot in [p, c.lists.index[p as usize * c.lists.len + 2]] {
+                    if c.list_proves_valid(q, None, pivot, &mut Hint::default()) {
+                        hinted += 1;
+                        assert!(full, "k {k} margin {margin}, {q:?} (no winner): hull distance {} against {lim}", c.hull_distance(q));
+                    }
                 }
             }
             assert!(valid > 1000, "k {k} margin {margin}: {valid} valid");
             if k == 16 {
+                assert!(hinted > valid / 2, "k {k} margin {margin}: {hinted} proved without the winner, of {valid} valid");
                 assert!(proved > valid / 2, "k {k} margin {margin}: proved {proved} of {valid} valid");
             }
         }
@@ -3634,9 +3723,14 @@ mod tests {
                 let Some(p) = c.nearest_own(q, win) else { continue };
                 let full = c.hull_distance(q) <= lim;
                 valid += usize::from(full);
-                if c.list_proves_valid(q, win, p) {
+                if c.list_proves_valid(q, Some(win), p, &mut Hint::default()) {
                     proved += 1;
                     assert!(full, "k {k} reach {reach}, {q:?}: hull distance {} against {lim}", c.hull_distance(q));
+                }
+                for pivot in [p, c.lists.index[p as usize * c.lists.len + 2]] {
+                    if c.list_proves_valid(q, None, pivot, &mut Hint::default()) {
+                        assert!(full, "k {k} reach {reach}, {q:?} (no winner): hull distance {} against {lim}", c.hull_distance(q));
+                    }
                 }
             }
             assert!(proved > 20, "k {k} reach {reach}: proved {proved} of {valid} valid");

@@ -284,8 +284,11 @@ def test_cli_usage_errors_and_interrupt(tmp_path):  # cli-usage, cli-interrupt
 
     r = subprocess.run([sys.executable, "-m", "jointsom", "--threads", "x", "reproduce"], capture_output=True, text=True)
     assert r.returncode == 2 and "invalid int value: 'x'" in r.stderr
+    # (SIGINT back to its default in the child: a shell's background job
+    # inherits it ignored, and Python then installs no handler for it.)
     p = subprocess.Popen([sys.executable, "-m", "jointsom", "reproduce", "--reps", "50"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(1.5)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)

@@ -19,6 +19,8 @@ demo: $(BUILD)
 test: test-rust test-python
 
 test-rust:
+	@if cargo fmt --version >/dev/null 2>&1; then cargo fmt --check || { echo "Rust code is not formatted: run cargo fmt (settings in rustfmt.toml)"; exit 1; }; \
+	else echo "rustfmt is not installed: formatting not checked"; fi
 	cargo test -p jointsom-core --release
 
 test-python: $(BUILD)

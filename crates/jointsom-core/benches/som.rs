@@ -14,15 +14,9 @@ fn bench(c: &mut Criterion) {
     let params = SomParams::default();
     let (som, _) = train(&params, &data, 0, &mut |_| true).unwrap();
 
-    c.bench_function("train_headline_to_convergence", |b| {
-        b.iter(|| train(&params, black_box(&data), 0, &mut |_| true).unwrap())
-    });
-    c.bench_function("winner_strict_900", |b| {
-        b.iter(|| som.winner(black_box(data[17]), SignMode::Strict))
-    });
-    c.bench_function("winner_nearest_900", |b| {
-        b.iter(|| som.winner(black_box(data[17]), SignMode::Nearest))
-    });
+    c.bench_function("train_headline_to_convergence", |b| b.iter(|| train(&params, black_box(&data), 0, &mut |_| true).unwrap()));
+    c.bench_function("winner_strict_900", |b| b.iter(|| som.winner(black_box(data[17]), SignMode::Strict)));
+    c.bench_function("winner_nearest_900", |b| b.iter(|| som.winner(black_box(data[17]), SignMode::Nearest)));
     let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
     let learned = LearnedConstraint::new(som.clone(), data.clone(), &owners, LearnedParams::default()).unwrap();
     let inside = Quat::from_axis_angle(Vec3::Z, 0.7);

@@ -96,7 +96,9 @@ fn main() {
             time(2, &|| drop(std::hint::black_box(jointsom_core::batch::map(&q, |r| lc.correct(*r)))));
             time(3, &|| drop(std::hint::black_box(lc.correct_all(&q))));
         }
-        for (name, v) in ["is_valid, row order", "is_valid_all (Morton order)", "correct, row order", "correct_all (Morton order)"].iter().zip(&mut t) {
+        for (name, v) in
+            ["is_valid, row order", "is_valid_all (Morton order)", "correct, row order", "correct_all (Morton order)"].iter().zip(&mut t)
+        {
             v.sort_by(f64::total_cmp);
             println!("{name}: max {:.2} median {:.2} M/s", v[v.len() - 1], v[v.len() / 2]);
         }
@@ -107,17 +109,27 @@ fn main() {
         if let Ok(bits) = std::env::var("JOINTSOM_PROBE_SORT") {
             let bits: u32 = bits.parse().unwrap();
             let mut s = 0x9e37_79b9_7f4a_7c15_u64;
-            let mut u = || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64 };
+            let mut u = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
             let mut g = || (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos();
-            let q: Vec<Quat> = (0..200_000).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
+            let q: Vec<Quat> =
+                (0..200_000).map(|_| Quat::shortest_arc(Vec3::X, Vec3::new(g(), g(), g()).try_normalize().unwrap())).collect();
             set = q.into_iter().filter(|&q| lc.is_valid(q) == (mode == "valid")).collect();
-            if bits > 0 { set.sort_by_key(|q| jointsom_core::batch::morton_key(q) >> (30 - bits)); }
+            if bits > 0 {
+                set.sort_by_key(|q| jointsom_core::batch::morton_key(q) >> (30 - bits));
+            }
         }
         let t = Instant::now();
         let mut c = 0;
         for _ in 0..reps {
             if mode == "correct" {
-                for &q in &set { std::hint::black_box(lc.correct(q)); }
+                for &q in &set {
+                    std::hint::black_box(lc.correct(q));
+                }
             } else {
                 c += set.iter().filter(|&&q| lc.is_valid(q)).count();
             }
@@ -158,10 +170,14 @@ fn main() {
     for (name, set) in [("valid", &ins), ("invalid", &outs)] {
         let som = lc.som();
         let t = Instant::now();
-        for &q in set.iter() { std::hint::black_box(som.winner(q, SignMode::Nearest)); }
+        for &q in set.iter() {
+            std::hint::black_box(som.winner(q, SignMode::Nearest));
+        }
         let a = t.elapsed().as_secs_f64() / set.len() as f64 * 1e9;
         let t = Instant::now();
-        for &q in set.iter() { std::hint::black_box(som.winner_screened(q, SignMode::Nearest)); }
+        for &q in set.iter() {
+            std::hint::black_box(som.winner_screened(q, SignMode::Nearest));
+        }
         let b = t.elapsed().as_secs_f64() / set.len() as f64 * 1e9;
         println!("  {name}: winner {a:.0} ns with tiles, {b:.0} ns screened");
     }

@@ -36,7 +36,14 @@ fn main() {
         let (mut exact, mut near, mut runs) = (0usize, 0usize, 0usize);
         let (mut one, mut two) = (0usize, 0usize);
         for q in data.iter().take(1000) {
-            let d: Vec<f64> = protos.iter().map(|p| { let a = p.to_array(); let b = q.to_array(); (0..4).map(|k| (a[k]-b[k])*(a[k]-b[k])).sum::<f64>() }).collect();
+            let d: Vec<f64> = protos
+                .iter()
+                .map(|p| {
+                    let a = p.to_array();
+                    let b = q.to_array();
+                    (0..4).map(|k| (a[k] - b[k]) * (a[k] - b[k])).sum::<f64>()
+                })
+                .collect();
             let m = d.iter().cloned().fold(f64::INFINITY, f64::min);
             let within = |v: f64| v <= m + 1.2e-4;
             exact += d.iter().filter(|&&v| v == m).count();
@@ -63,7 +70,12 @@ fn main() {
                 two += 1;
             }
         }
-        println!("  per query: {:.1} exact ties, {:.1} within T, {:.1} distinct-weight runs; max per lane 1: {one}, 2: {two} of 1000", exact as f64/1000.0, near as f64/1000.0, runs as f64/1000.0);
+        println!(
+            "  per query: {:.1} exact ties, {:.1} within T, {:.1} distinct-weight runs; max per lane 1: {one}, 2: {two} of 1000",
+            exact as f64 / 1000.0,
+            near as f64 / 1000.0,
+            runs as f64 / 1000.0
+        );
         println!(
             "after {epochs} epochs: {:.1} ns per strict search, {:.1} ns by the dot screen",
             best / data.len() as f64 * 1e9,

@@ -1,33 +1,53 @@
 use jointsom_core::index::TileIndex;
 use jointsom_core::kernels::Weights;
-use jointsom_core::som::{train, SomParams, SignMode};
+use jointsom_core::som::{train, SignMode, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use std::time::Instant;
 fn main() {
     let data = spiral_cap(5000, 90f64.to_radians());
     let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
     let p = som.prototypes();
-    let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
-        (p.iter().map(|q| q.x).collect(), p.iter().map(|q| q.y).collect(), p.iter().map(|q| q.z).collect(), p.iter().map(|q| q.w).collect());
+    let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (
+        p.iter().map(|q| q.x).collect(),
+        p.iter().map(|q| q.y).collect(),
+        p.iter().map(|q| q.z).collect(),
+        p.iter().map(|q| q.w).collect(),
+    );
     let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &w }, som.len()).unwrap();
     println!("tiles {}", ix.tiles());
     let mut some = 0;
     let t = Instant::now();
-    for q in &data { if ix.winner(q.to_array(), false).is_some() { some += 1; } }
+    for q in &data {
+        if ix.winner(q.to_array(), false).is_some() {
+            some += 1;
+        }
+    }
     println!("answered {some}/{} in {:?} per query", data.len(), t.elapsed() / data.len() as u32);
     let t = Instant::now();
-    for q in &data { std::hint::black_box(som.winner_screened(*q, SignMode::Strict)); }
+    for q in &data {
+        std::hint::black_box(som.winner_screened(*q, SignMode::Strict));
+    }
     println!("screen {:?}", t.elapsed() / data.len() as u32);
     // Limb directions over the whole sphere (the benchmark's queries).
-    let sphere: Vec<_> = (0..20000).map(|i| {
-        let z = 1.0 - 2.0 * (i as f64 + 0.5) / 20000.0; let phi = i as f64 * 2.399963;
-        let r = (1.0 - z * z).sqrt();
-        jointsom_core::quat::Quat::shortest_arc(jointsom_core::quat::Vec3::X, jointsom_core::quat::Vec3::new(z, r * phi.cos(), r * phi.sin()))
-    }).collect();
+    let sphere: Vec<_> = (0..20000)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / 20000.0;
+            let phi = i as f64 * 2.399963;
+            let r = (1.0 - z * z).sqrt();
+            jointsom_core::quat::Quat::shortest_arc(
+                jointsom_core::quat::Vec3::X,
+                jointsom_core::quat::Vec3::new(z, r * phi.cos(), r * phi.sin()),
+            )
+        })
+        .collect();
     for nearest in [false, true] {
         let mut some = 0;
         let t = Instant::now();
-        for q in &sphere { if ix.winner(q.to_array(), nearest).is_some() { some += 1; } }
+        for q in &sphere {
+            if ix.winner(q.to_array(), nearest).is_some() {
+                some += 1;
+            }
+        }
         println!("sphere nearest={nearest}: answered {some}/{} in {:?}", sphere.len(), t.elapsed() / sphere.len() as u32);
     }
 }

@@ -22,17 +22,9 @@ pub fn map<T: Sync, U: Send>(a: &[T], f: impl Fn(&T) -> U + Sync + Send) -> Vec<
 ///
 /// # Panics
 /// If the slices differ in length (callers check first).
-pub fn zip_map<T: Sync, S: Sync, U: Send>(
-    a: &[T],
-    b: &[S],
-    f: impl Fn(&T, &S) -> U + Sync + Send,
-) -> Vec<U> {
+pub fn zip_map<T: Sync, S: Sync, U: Send>(a: &[T], b: &[S], f: impl Fn(&T, &S) -> U + Sync + Send) -> Vec<U> {
     assert_eq!(a.len(), b.len(), "zip_map needs equal lengths");
-    a.par_iter()
-        .zip(b.par_iter())
-        .with_min_len(MIN_CHUNK)
-        .map(|(x, y)| f(x, y))
-        .collect()
+    a.par_iter().zip(b.par_iter()).with_min_len(MIN_CHUNK).map(|(x, y)| f(x, y)).collect()
 }
 
 /// Batches below this many rows are mapped in their own order by
@@ -93,10 +85,7 @@ pub fn map_coherent<U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&Qua
 /// start), passed to `f` with each row in the order the task maps them:
 /// what one row leaves for the next (a hint), for `f` whose results do
 /// not depend on the state.
-pub fn map_coherent_with<S: Default, U: Send + Sync + Copy + Default>(
-    q: &[Quat],
-    f: impl Fn(&mut S, &Quat) -> U + Sync + Send,
-) -> Vec<U> {
+pub fn map_coherent_with<S: Default, U: Send + Sync + Copy + Default>(q: &[Quat], f: impl Fn(&mut S, &Quat) -> U + Sync + Send) -> Vec<U> {
     let n = q.len();
     if n < COHERENT_MIN || already_coherent(q) {
         return map_with(q, &f);
@@ -341,7 +330,13 @@ mod tests {
         let n = COHERENT_BLOCK + 5000;
         // Few distinct cells as well as many: a coarse grid of rows.
         let q: Vec<Quat> = (0..n)
-            .map(|i| if i % 3 == 0 { Quat::from_xyzw((next() * 4.0).round() / 4.0, 0.25, -0.5, 0.5) } else { Quat::from_xyzw(next(), next(), next(), next()) })
+            .map(|i| {
+                if i % 3 == 0 {
+                    Quat::from_xyzw((next() * 4.0).round() / 4.0, 0.25, -0.5, 0.5)
+                } else {
+                    Quat::from_xyzw(next(), next(), next(), next())
+                }
+            })
             .collect();
         let clock = AtomicUsize::new(0);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();

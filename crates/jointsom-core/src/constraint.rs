@@ -38,9 +38,7 @@ impl ConeConstraint {
     /// # Errors
     /// A zero or non-finite axis, or an angle outside `[0, pi]`.
     pub fn new(axis: Vec3, max_angle: f64) -> Result<Self> {
-        let axis = axis.try_normalize().map_err(|_| {
-            invalid("axis", "a finite non-zero 3-vector", format!("{axis:?}"))
-        })?;
+        let axis = axis.try_normalize().map_err(|_| invalid("axis", "a finite non-zero 3-vector", format!("{axis:?}")))?;
         if !(max_angle.is_finite() && (0.0..=std::f64::consts::PI).contains(&max_angle)) {
             return Err(invalid("max_angle", "radians in [0, pi] (0 to 180 degrees)", max_angle));
         }

@@ -22,19 +22,11 @@ pub enum Error {
 
     /// Two inputs that must have the same number of rows do not.
     #[error("{what}: expected equal lengths, got {left} and {right}")]
-    LengthMismatch {
-        what: &'static str,
-        left: usize,
-        right: usize,
-    },
+    LengthMismatch { what: &'static str, left: usize, right: usize },
 
     /// A parameter outside its allowed range.
     #[error("invalid parameter `{name}`: expected {expected}, got {got}")]
-    InvalidParameter {
-        name: &'static str,
-        expected: String,
-        got: String,
-    },
+    InvalidParameter { name: &'static str, expected: String, got: String },
 
     /// Training was stopped by its progress callback.
     #[error("training was cancelled by the caller")]
@@ -45,9 +37,5 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 pub(crate) fn invalid(name: &'static str, expected: impl Into<String>, got: impl ToString) -> Error {
-    Error::InvalidParameter {
-        name,
-        expected: expected.into(),
-        got: got.to_string(),
-    }
+    Error::InvalidParameter { name, expected: expected.into(), got: got.to_string() }
 }

@@ -275,9 +275,7 @@ fn wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize
         return None;
     }
     let scale = points.iter().map(|p| p.norm_squared()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-    let first = (0..points.len())
-        .min_by(|&a, &b| points[a].norm_squared().total_cmp(&points[b].norm_squared()))
-        .expect("non-empty");
+    let first = (0..points.len()).min_by(|&a, &b| points[a].norm_squared().total_cmp(&points[b].norm_squared())).expect("non-empty");
     let mut corral = [0usize; CORRAL];
     let mut lambda = [0.0f64; CORRAL];
     corral[0] = first;
@@ -556,9 +554,8 @@ mod tests {
             let n = 1 + case % 20;
             let shift = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)).scale([0.0, 0.4, 1.5][case % 3]);
             let flat = case % 5 == 0;
-            let pts: Vec<Vec3> = (0..n)
-                .map(|_| Vec3::new(lcg(&mut s), lcg(&mut s), if flat { 0.0 } else { lcg(&mut s) }) + shift)
-                .collect();
+            let pts: Vec<Vec3> =
+                (0..n).map(|_| Vec3::new(lcg(&mut s), lcg(&mut s), if flat { 0.0 } else { lcg(&mut s) }) + shift).collect();
             let d = min_norm(&pts).unwrap().norm();
             for f in [0.0, 0.5, 0.99, 1.01, 2.0] {
                 let r = if d < 1e-12 { f * 1e-9 } else { d * f };

@@ -144,11 +144,7 @@ impl<T: bytemuck::Pod> Column<T> {
     pub fn padded(values: impl IntoIterator<Item = T>, len: usize, fill: T) -> Self {
         const { assert!(64 % std::mem::size_of::<T>() == 0 && std::mem::align_of::<T>() <= 64) };
         let per_line = 64 / std::mem::size_of::<T>();
-        let mut c = Column {
-            lines: vec![CacheLine([0; 8]); len.div_ceil(per_line)],
-            len,
-            _t: std::marker::PhantomData,
-        };
+        let mut c = Column { lines: vec![CacheLine([0; 8]); len.div_ceil(per_line)], len, _t: std::marker::PhantomData };
         let mut values = values.into_iter().fuse();
         for slot in c.iter_mut() {
             *slot = values.next().unwrap_or(fill);
@@ -208,12 +204,7 @@ pub fn argmin_sq_dist(kernel: Kernel, w: Weights<'_>, q: [f64; 4]) -> (usize, f6
 /// # Panics
 /// If the arrays (f64 and, when given, f32) differ in length.
 #[inline]
-pub fn argmin_sq_dist_screened(
-    kernel: Kernel,
-    w: Weights<'_>,
-    s: Option<Weights32<'_>>,
-    q: [f64; 4],
-) -> (usize, f64) {
+pub fn argmin_sq_dist_screened(kernel: Kernel, w: Weights<'_>, s: Option<Weights32<'_>>, q: [f64; 4]) -> (usize, f64) {
     let n = w.x.len();
     assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
     if let Some(s) = &s {
@@ -252,12 +243,7 @@ pub fn argmin_sq_dist_screened(
 /// bookkeeping of its single-candidate shortcut, which such maps rarely
 /// take. The same answer, bit for bit.
 #[inline]
-pub fn argmin_sq_dist_screened_ties(
-    kernel: Kernel,
-    w: Weights<'_>,
-    s: Option<Weights32<'_>>,
-    q: [f64; 4],
-) -> (usize, f64) {
+pub fn argmin_sq_dist_screened_ties(kernel: Kernel, w: Weights<'_>, s: Option<Weights32<'_>>, q: [f64; 4]) -> (usize, f64) {
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx512F32 {
         let n = w.x.len();
@@ -306,10 +292,7 @@ pub fn nudge_box(
     len: usize,
 ) {
     let n = w[0].len();
-    assert!(
-        w.iter().all(|c| c.len() == n) && f.iter().all(|c| c.len() == n) && norms.len() == n,
-        "columns differ in length"
-    );
+    assert!(w.iter().all(|c| c.len() == n) && f.iter().all(|c| c.len() == n) && norms.len() == n, "columns differ in length");
     if rows == 0 || len == 0 {
         return;
     }
@@ -527,12 +510,7 @@ pub fn screen_slack(max_abs: f64, q: [f64; 4]) -> Option<f64> {
     if !ok {
         return None;
     }
-    let m = max_abs
-        .max(q[0].abs())
-        .max(q[1].abs())
-        .max(q[2].abs())
-        .max(q[3].abs())
-        .max(SCREEN_M_FLOOR);
+    let m = max_abs.max(q[0].abs()).max(q[1].abs()).max(q[2].abs()).max(q[3].abs()).max(SCREEN_M_FLOOR);
     Some(m * m * SCREEN_T_PER_M2)
 }
 
@@ -574,12 +552,7 @@ fn reduce_lanes(d: &[f64], idx: &[i64]) -> (usize, f64) {
 unsafe fn avx2(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
     use std::arch::x86_64::*;
     let n = w.x.len();
-    let (qx, qy, qz, qw) = (
-        _mm256_set1_pd(q[0]),
-        _mm256_set1_pd(q[1]),
-        _mm256_set1_pd(q[2]),
-        _mm256_set1_pd(q[3]),
-    );
+    let (qx, qy, qz, qw) = (_mm256_set1_pd(q[0]), _mm256_set1_pd(q[1]), _mm256_set1_pd(q[2]), _mm256_set1_pd(q[3]));
     // Squared distances of the 4 weights at offset o, in the common order.
     let dist = |o: usize| {
         // SAFETY: callers keep o + 4 <= n; loads are unaligned.
@@ -588,10 +561,7 @@ unsafe fn avx2(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
         let dz = _mm256_sub_pd(_mm256_loadu_pd(w.z.as_ptr().add(o)), qz);
         let dw = _mm256_sub_pd(_mm256_loadu_pd(w.w.as_ptr().add(o)), qw);
         _mm256_add_pd(
-            _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-                _mm256_mul_pd(dz, dz),
-            ),
+            _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz)),
             _mm256_mul_pd(dw, dw),
         )
     };
@@ -612,16 +582,8 @@ unsafe fn avx2(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
         let lt1 = _mm256_cmp_pd::<_CMP_LT_OQ>(d1, b1);
         b0 = _mm256_blendv_pd(b0, d0, lt0);
         b1 = _mm256_blendv_pd(b1, d1, lt1);
-        i0 = _mm256_castpd_si256(_mm256_blendv_pd(
-            _mm256_castsi256_pd(i0),
-            _mm256_castsi256_pd(idx0),
-            lt0,
-        ));
-        i1 = _mm256_castpd_si256(_mm256_blendv_pd(
-            _mm256_castsi256_pd(i1),
-            _mm256_castsi256_pd(idx1),
-            lt1,
-        ));
+        i0 = _mm256_castpd_si256(_mm256_blendv_pd(_mm256_castsi256_pd(i0), _mm256_castsi256_pd(idx0), lt0));
+        i1 = _mm256_castpd_si256(_mm256_blendv_pd(_mm256_castsi256_pd(i1), _mm256_castsi256_pd(idx1), lt1));
         idx0 = _mm256_add_epi64(idx0, step);
         idx1 = _mm256_add_epi64(idx1, step);
     }
@@ -630,11 +592,7 @@ unsafe fn avx2(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
         let d0 = dist(done);
         let lt0 = _mm256_cmp_pd::<_CMP_LT_OQ>(d0, b0);
         b0 = _mm256_blendv_pd(b0, d0, lt0);
-        i0 = _mm256_castpd_si256(_mm256_blendv_pd(
-            _mm256_castsi256_pd(i0),
-            _mm256_castsi256_pd(idx0),
-            lt0,
-        ));
+        i0 = _mm256_castpd_si256(_mm256_blendv_pd(_mm256_castsi256_pd(i0), _mm256_castsi256_pd(idx0), lt0));
         done += 4;
     }
     let mut d = [0.0f64; 8];
@@ -652,12 +610,7 @@ unsafe fn avx2(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
 unsafe fn avx512(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
     use std::arch::x86_64::*;
     let n = w.x.len();
-    let (qx, qy, qz, qw) = (
-        _mm512_set1_pd(q[0]),
-        _mm512_set1_pd(q[1]),
-        _mm512_set1_pd(q[2]),
-        _mm512_set1_pd(q[3]),
-    );
+    let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
     // Squared distances of the 8 weights at offset o, in the common order.
     let dist = |o: usize| {
         // SAFETY: callers keep o + 8 <= n; loads are unaligned.
@@ -666,10 +619,7 @@ unsafe fn avx512(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
         let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qz);
         let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qw);
         _mm512_add_pd(
-            _mm512_add_pd(
-                _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
-                _mm512_mul_pd(dz, dz),
-            ),
+            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
             _mm512_mul_pd(dw, dw),
         )
     };
@@ -705,9 +655,8 @@ unsafe fn avx512(w: &Weights<'_>, q: [f64; 4]) -> (usize, f64) {
     }
     // Merge lane by lane: smaller distance, then lower index (-1: unset).
     let lt = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b1, b0);
-    let eq = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b1, b0)
-        & _mm512_cmplt_epi64_mask(i1, i0)
-        & _mm512_cmpge_epi64_mask(i1, _mm512_setzero_si512());
+    let eq =
+        _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b1, b0) & _mm512_cmplt_epi64_mask(i1, i0) & _mm512_cmpge_epi64_mask(i1, _mm512_setzero_si512());
     let take1 = lt | eq;
     let b = _mm512_mask_blend_pd(take1, b0, b1);
     let i = _mm512_mask_blend_epi64(take1, i0, i1);
@@ -733,12 +682,8 @@ unsafe fn avx2_f32_blocked(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slac
     use std::arch::x86_64::*;
     let n = w.x.len();
     let body = n - n % 8;
-    let (qx, qy, qz, qw) = (
-        _mm256_set1_ps(q[0] as f32),
-        _mm256_set1_ps(q[1] as f32),
-        _mm256_set1_ps(q[2] as f32),
-        _mm256_set1_ps(q[3] as f32),
-    );
+    let (qx, qy, qz, qw) =
+        (_mm256_set1_ps(q[0] as f32), _mm256_set1_ps(q[1] as f32), _mm256_set1_ps(q[2] as f32), _mm256_set1_ps(q[3] as f32));
     let dist = |o: usize| {
         // SAFETY: callers keep o + 8 <= body <= n = s.*.len().
         let dx = _mm256_sub_ps(_mm256_loadu_ps(s.x.as_ptr().add(o)), qx);
@@ -746,10 +691,7 @@ unsafe fn avx2_f32_blocked(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slac
         let dz = _mm256_sub_ps(_mm256_loadu_ps(s.z.as_ptr().add(o)), qz);
         let dw = _mm256_sub_ps(_mm256_loadu_ps(s.w.as_ptr().add(o)), qw);
         _mm256_add_ps(
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            ),
+            _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz)),
             _mm256_mul_ps(dw, dw),
         )
     };
@@ -819,12 +761,8 @@ unsafe fn avx512_f32_blocked(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], sl
     use std::arch::x86_64::*;
     let n = w.x.len();
     let body = n - n % 16;
-    let (qx, qy, qz, qw) = (
-        _mm512_set1_ps(q[0] as f32),
-        _mm512_set1_ps(q[1] as f32),
-        _mm512_set1_ps(q[2] as f32),
-        _mm512_set1_ps(q[3] as f32),
-    );
+    let (qx, qy, qz, qw) =
+        (_mm512_set1_ps(q[0] as f32), _mm512_set1_ps(q[1] as f32), _mm512_set1_ps(q[2] as f32), _mm512_set1_ps(q[3] as f32));
     let dist = |o: usize| {
         // SAFETY: callers keep o + 16 <= body <= n = s.*.len().
         let dx = _mm512_sub_ps(_mm512_loadu_ps(s.x.as_ptr().add(o)), qx);
@@ -832,10 +770,7 @@ unsafe fn avx512_f32_blocked(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], sl
         let dz = _mm512_sub_ps(_mm512_loadu_ps(s.z.as_ptr().add(o)), qz);
         let dw = _mm512_sub_ps(_mm512_loadu_ps(s.w.as_ptr().add(o)), qw);
         _mm512_add_ps(
-            _mm512_add_ps(
-                _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-                _mm512_mul_ps(dz, dz),
-            ),
+            _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz)),
             _mm512_mul_ps(dw, dw),
         )
     };
@@ -965,12 +900,8 @@ unsafe fn avx2_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) 
     }
     let mask = (1u32 << bits) - 1;
     let t32 = slack32(slack);
-    let (qx, qy, qz, qw) = (
-        _mm256_set1_ps(q[0] as f32),
-        _mm256_set1_ps(q[1] as f32),
-        _mm256_set1_ps(q[2] as f32),
-        _mm256_set1_ps(q[3] as f32),
-    );
+    let (qx, qy, qz, qw) =
+        (_mm256_set1_ps(q[0] as f32), _mm256_set1_ps(q[1] as f32), _mm256_set1_ps(q[2] as f32), _mm256_set1_ps(q[3] as f32));
     let keep = _mm256_set1_epi32(!mask as i32);
     let key = |o: usize, idx: __m256i| {
         // SAFETY: callers keep o + 8 <= body <= n = s.*.len().
@@ -979,10 +910,7 @@ unsafe fn avx2_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) 
         let dz = _mm256_sub_ps(_mm256_loadu_ps(s.z.as_ptr().add(o)), qz);
         let dw = _mm256_sub_ps(_mm256_loadu_ps(s.w.as_ptr().add(o)), qw);
         let d = _mm256_add_ps(
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            ),
+            _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz)),
             _mm256_mul_ps(dw, dw),
         );
         _mm256_or_si256(_mm256_and_si256(_mm256_castps_si256(d), keep), idx)
@@ -1016,21 +944,14 @@ unsafe fn avx2_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) 
     };
     let tkv = _mm256_set1_epi32(tk as i32);
     // Unsigned a <= t as min(a, t) == a.
-    let le = |a: __m256i| {
-        _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_min_epu32(a, tkv), a))) as u32
-    };
+    let le = |a: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_min_epu32(a, tkv), a))) as u32;
     let best = if le(m2) == 0 && le(m1).count_ones() == 1 {
         let j = (k_min & mask) as usize;
         (j, exact_at(w, q, j))
     } else {
         // Exact f64 distances of the candidates, 4 lanes at a time, as the
         // f64 kernel keeps them (lane-wise best, then lowest index).
-        let (qx, qy, qz, qw) = (
-            _mm256_set1_pd(q[0]),
-            _mm256_set1_pd(q[1]),
-            _mm256_set1_pd(q[2]),
-            _mm256_set1_pd(q[3]),
-        );
+        let (qx, qy, qz, qw) = (_mm256_set1_pd(q[0]), _mm256_set1_pd(q[1]), _mm256_set1_pd(q[2]), _mm256_set1_pd(q[3]));
         let dist = |o: usize| {
             // SAFETY: o + 4 <= body <= n.
             let dx = _mm256_sub_pd(_mm256_loadu_pd(w.x.as_ptr().add(o)), qx);
@@ -1038,10 +959,7 @@ unsafe fn avx2_f32(w: &Weights<'_>, s: &Weights32<'_>, q: [f64; 4], slack: f64) 
             let dz = _mm256_sub_pd(_mm256_loadu_pd(w.z.as_ptr().add(o)), qz);
             let dw = _mm256_sub_pd(_mm256_loadu_pd(w.w.as_ptr().add(o)), qw);
             _mm256_add_pd(
-                _mm256_add_pd(
-                    _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-                    _mm256_mul_pd(dz, dz),
-                ),
+                _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz)),
                 _mm256_mul_pd(dw, dw),
             )
         };
@@ -1106,12 +1024,8 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
     }
     let mask = (1u32 << bits) - 1;
     let t32 = slack32(slack);
-    let (qx, qy, qz, qw) = (
-        _mm512_set1_ps(q[0] as f32),
-        _mm512_set1_ps(q[1] as f32),
-        _mm512_set1_ps(q[2] as f32),
-        _mm512_set1_ps(q[3] as f32),
-    );
+    let (qx, qy, qz, qw) =
+        (_mm512_set1_ps(q[0] as f32), _mm512_set1_ps(q[1] as f32), _mm512_set1_ps(q[2] as f32), _mm512_set1_ps(q[3] as f32));
     let keep = _mm512_set1_epi32(!mask as i32);
     let key = |o: usize, idx: __m512i| {
         // SAFETY: callers keep o + 16 <= body <= n = s.*.len().
@@ -1121,11 +1035,7 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
         let dw = _mm512_sub_ps(_mm512_loadu_ps(s.w.as_ptr().add(o)), qw);
         // Fused: each square is added with one rounding instead of two,
         // so the error stays inside the bound of `screen_slack`.
-        let d = _mm512_fmadd_ps(
-            dw,
-            dw,
-            _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx))),
-        );
+        let d = _mm512_fmadd_ps(dw, dw, _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx))));
         if TIES {
             // Keys are the bare f32 bits (ordered like the values, d >= 0):
             // the candidate list below finds the indices.
@@ -1190,23 +1100,15 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
     let tkv = _mm512_set1_epi32(tk as i32);
     // With TIES (and the scratch in use) m2 was not kept: the candidate
     // list below decides, one candidate or many.
-    let single = if TIES && keep_keys {
-        false
-    } else {
-        _mm512_cmple_epu32_mask(m2, tkv) == 0 && _mm512_cmple_epu32_mask(m1, tkv).count_ones() == 1
-    };
+    let single =
+        if TIES && keep_keys { false } else { _mm512_cmple_epu32_mask(m2, tkv) == 0 && _mm512_cmple_epu32_mask(m1, tkv).count_ones() == 1 };
     let best = if single {
         let j = (k_min & mask) as usize;
         (j, exact_at(w, q, j))
     } else {
         // Exact f64 distances of the candidates, 8 lanes at a time, as the
         // f64 kernel keeps them (lane-wise best, then lowest index).
-        let (qx, qy, qz, qw) = (
-            _mm512_set1_pd(q[0]),
-            _mm512_set1_pd(q[1]),
-            _mm512_set1_pd(q[2]),
-            _mm512_set1_pd(q[3]),
-        );
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2]), _mm512_set1_pd(q[3]));
         let qv = [qx, qy, qz, qw];
         let inf = _mm512_set1_pd(f64::INFINITY);
         let none = _mm512_set1_epi64(-1);
@@ -1279,10 +1181,7 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx512F32 {
         let n = w.x.len();
-        assert!(
-            w.y.len() == n && w.z.len() == n && w.w.len() == n,
-            "weight arrays differ in length"
-        );
+        assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
         assert!(
             s.x.len() == n && s.y.len() == n && s.z.len() == n && s.w.len() == n && norms.0.len() == n,
             "f32 weight arrays or norms differ in length from the f64 ones"
@@ -1458,10 +1357,7 @@ unsafe fn exact8(w: &Weights<'_>, qv: [std::arch::x86_64::__m512d; 4], o: usize)
     let dy = _mm512_sub_pd(_mm512_loadu_pd(w.y.as_ptr().add(o)), qv[1]);
     let dz = _mm512_sub_pd(_mm512_loadu_pd(w.z.as_ptr().add(o)), qv[2]);
     let dw = _mm512_sub_pd(_mm512_loadu_pd(w.w.as_ptr().add(o)), qv[3]);
-    _mm512_add_pd(
-        _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)),
-        _mm512_mul_pd(dw, dw),
-    )
+    _mm512_add_pd(_mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz)), _mm512_mul_pd(dw, dw))
 }
 
 /// Folds the lanes `mask` of `d` (nodes `o..o + 8`) into a lane-wise
@@ -1497,9 +1393,8 @@ unsafe fn merge_two_avx512(
     use std::arch::x86_64::*;
     // Lane by lane: smaller distance, then lower index (-1: unset).
     let lt = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b1, b0);
-    let eq = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b1, b0)
-        & _mm512_cmplt_epi64_mask(i1, i0)
-        & _mm512_cmpge_epi64_mask(i1, _mm512_setzero_si512());
+    let eq =
+        _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(b1, b0) & _mm512_cmplt_epi64_mask(i1, i0) & _mm512_cmpge_epi64_mask(i1, _mm512_setzero_si512());
     let take1 = lt | eq;
     let b = _mm512_mask_blend_pd(take1, b0, b1);
     let i = _mm512_mask_blend_epi64(take1, i0, i1);
@@ -1771,8 +1666,7 @@ mod tests {
         }
     }
 
-    const SIZES: [usize; 22] =
-        [0, 1, 2, 3, 4, 5, 7, 8, 9, 15, 16, 17, 31, 32, 33, 100, 900, 1001, 1024, 1040, 2100, 10000];
+    const SIZES: [usize; 22] = [0, 1, 2, 3, 4, 5, 7, 8, 9, 15, 16, 17, 31, 32, 33, 100, 900, 1001, 1024, 1040, 2100, 10000];
 
     #[test]
     fn screen_constants_are_what_they_say() {
@@ -1975,16 +1869,7 @@ mod tests {
                 c
             });
             let scaled = |k: f64| base.clone().map(|c| c.into_iter().map(|v| v * k).collect::<Vec<_>>());
-            let sets = [
-                padded,
-                scaled(1e18),
-                scaled(1e30),
-                scaled(1e200),
-                scaled(1e-20),
-                scaled(1e-39),
-                scaled(1e-300),
-                scaled(1e-310),
-            ];
+            let sets = [padded, scaled(1e18), scaled(1e30), scaled(1e200), scaled(1e-20), scaled(1e-39), scaled(1e-300), scaled(1e-310)];
             let queries = [
                 [0.1, -0.2, 0.3, 0.05],
                 [f64::NAN, 0.0, 0.0, 0.0],
@@ -2045,7 +1930,18 @@ mod tests {
                         let [w0, w1, w2, w3] = &mut w;
                         let [f0, f1, f2, f3] = &mut f;
                         let mut norms = vec![-1.0f32; n];
-                        nudge_box(k, [&mut w0[..], &mut w1[..], &mut w2[..], &mut w3[..]], [&mut f0[..], &mut f1[..], &mut f2[..], &mut f3[..]], &mut norms, x, lr, start, stride, rows, len);
+                        nudge_box(
+                            k,
+                            [&mut w0[..], &mut w1[..], &mut w2[..], &mut w3[..]],
+                            [&mut f0[..], &mut f1[..], &mut f2[..], &mut f3[..]],
+                            &mut norms,
+                            x,
+                            lr,
+                            start,
+                            stride,
+                            rows,
+                            len,
+                        );
                         for c in 0..4 {
                             let got: Vec<u64> = w[c].iter().map(|v| v.to_bits()).collect();
                             let exp: Vec<u64> = want[c].iter().map(|v| v.to_bits()).collect();

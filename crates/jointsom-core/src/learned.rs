@@ -92,7 +92,13 @@ pub fn atan2_pos(y: f64, x: f64) -> f64 {
     ];
     let big = y > T3P8 * x;
     let mid = y > 0.66 * x;
-    let (num, den) = if big { (-x, y) } else if mid { (y - x, y + x) } else { (y, x) };
+    let (num, den) = if big {
+        (-x, y)
+    } else if mid {
+        (y - x, y + x)
+    } else {
+        (y, x)
+    };
     let (base, more) = if big {
         (std::f64::consts::FRAC_PI_2, MOREBITS)
     } else if mid {
@@ -862,10 +868,7 @@ impl<T: RegTop> Running for Packed<T> {
             // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
             let ld = |v: &[f64]| _mm512_maskz_loadu_pd(lanes, v.as_ptr().add(t));
             let d = _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
-                    _mm512_mul_pd(qz, ld(&b.z)),
-                ),
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
                 _mm512_mul_pd(qw, ld(&b.w)),
             );
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
@@ -944,7 +947,11 @@ enum Test {
     Valid,
     /// Invalid; the winner, and the k nearest and the hull offset when
     /// they were computed.
-    Invalid { win: usize, near: Option<Nearest>, offset: Option<Option<Vec3>> },
+    Invalid {
+        win: usize,
+        near: Option<Nearest>,
+        offset: Option<Option<Vec3>>,
+    },
 }
 
 /// Most samples a local hull may use (`k` is capped here).
@@ -1207,10 +1214,8 @@ impl LearnedConstraint {
             (0..w.len())
                 .into_par_iter()
                 .flat_map_iter(|o| {
-                    let mut d: Vec<(f64, u32)> = (0..w.len())
-                        .filter(|&u| l.chebyshev(o, u) > 1)
-                        .map(|u| (sign_free_dist2(w[u], w[o]).sqrt(), u as u32))
-                        .collect();
+                    let mut d: Vec<(f64, u32)> =
+                        (0..w.len()).filter(|&u| l.chebyshev(o, u) > 1).map(|u| (sign_free_dist2(w[u], w[o]).sqrt(), u as u32)).collect();
                     if d.len() > RIVALS {
                         d.select_nth_unstable_by(RIVALS - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                         d.truncate(RIVALS);
@@ -1220,7 +1225,9 @@ impl LearnedConstraint {
                     // every node beyond radius 1, so its padding is
                     // infinitely far.
                     let pad = RIVALS - d.len();
-                    d.into_iter().map(|(x, u)| (u, (x * (1.0 - 1e-9) - 1e-12).max(0.0))).chain(std::iter::repeat_n((u32::MAX, f64::INFINITY), pad))
+                    d.into_iter()
+                        .map(|(x, u)| (u, (x * (1.0 - 1e-9) - 1e-12).max(0.0)))
+                        .chain(std::iter::repeat_n((u32::MAX, f64::INFINITY), pad))
                 })
                 .collect()
         })
@@ -1365,7 +1372,11 @@ impl LearnedConstraint {
                 r.abs_diff(r0) <= radius && c.abs_diff(c0) <= radius && y.abs_diff(y0) <= radius
             };
             for first in (0..nodes).step_by(64) {
-                let mut m = if t.is_finite() { self.ball_mask(p, qq, first, (nodes - first).min(64), t) } else { u64::MAX >> (64 - (nodes - first).min(64)) };
+                let mut m = if t.is_finite() {
+                    self.ball_mask(p, qq, first, (nodes - first).min(64), t)
+                } else {
+                    u64::MAX >> (64 - (nodes - first).min(64))
+                };
                 while m != 0 {
                     let u = first + m.trailing_zeros() as usize;
                     m &= m - 1;
@@ -1387,7 +1398,11 @@ impl LearnedConstraint {
                 // room for the rounding of the key.
                 let c = (2.0 + 2.0 * key - 1e-14).max(0.0).sqrt();
                 let f = c as f32;
-                if f64::from(f) > c { f.next_down().max(0.0) } else { f }
+                if f64::from(f) > c {
+                    f.next_down().max(0.0)
+                } else {
+                    f
+                }
             })
             .collect();
         (keys.into_iter().map(|k| k.1).collect(), chords)
@@ -1422,25 +1437,30 @@ impl LearnedConstraint {
         let p = self.samples[i];
         let (px, py, pz, pw) = (_mm512_set1_pd(p.x), _mm512_set1_pd(p.y), _mm512_set1_pd(p.z), _mm512_set1_pd(p.w));
         let sign = _mm512_set1_epi64(i64::MIN);
-        self.list_of(i, len, #[inline(always)] |o, end, thr| {
-            let lanes: u8 = if end - o >= 8 { 0xFF } else { (1u8 << (end - o)) - 1 };
-            // SAFETY: AVX-512F (this function's); masked-off lanes are not
-            // read.
-            unsafe {
-                let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(o));
-                let d = _mm512_add_pd(
-                    _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(px, ld(&b.x)), _mm512_mul_pd(py, ld(&b.y))), _mm512_mul_pd(pz, ld(&b.z))),
-                    _mm512_mul_pd(pw, ld(&b.w)),
-                );
-                let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
-                let hit = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(thr));
-                let mut kb = [0.0f64; 8];
-                if hit != 0 {
-                    _mm512_storeu_pd(kb.as_mut_ptr(), key);
+        self.list_of(
+            i,
+            len,
+            #[inline(always)]
+            |o, end, thr| {
+                let lanes: u8 = if end - o >= 8 { 0xFF } else { (1u8 << (end - o)) - 1 };
+                // SAFETY: AVX-512F (this function's); masked-off lanes are not
+                // read.
+                unsafe {
+                    let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(o));
+                    let d = _mm512_add_pd(
+                        _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(px, ld(&b.x)), _mm512_mul_pd(py, ld(&b.y))), _mm512_mul_pd(pz, ld(&b.z))),
+                        _mm512_mul_pd(pw, ld(&b.w)),
+                    );
+                    let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
+                    let hit = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(lanes, key, _mm512_set1_pd(thr));
+                    let mut kb = [0.0f64; 8];
+                    if hit != 0 {
+                        _mm512_storeu_pd(kb.as_mut_ptr(), key);
+                    }
+                    (kb, hit)
                 }
-                (kb, hit)
-            }
-        })
+            },
+        )
     }
 
     /// Whether sample `j` is a candidate of a query whose winner has packed
@@ -1623,7 +1643,10 @@ impl LearnedConstraint {
             for ri in 0..tr {
                 for ci in 0..tc {
                     let members: Vec<usize> = (2 * li..(2 * li + 2).min(l.layers))
-                        .flat_map(|a| (2 * ri..(2 * ri + 2).min(l.rows)).flat_map(move |b| (2 * ci..(2 * ci + 2).min(l.cols)).map(move |c| (a * l.rows + b) * l.cols + c)))
+                        .flat_map(|a| {
+                            (2 * ri..(2 * ri + 2).min(l.rows))
+                                .flat_map(move |b| (2 * ci..(2 * ci + 2).min(l.cols)).map(move |c| (a * l.rows + b) * l.cols + c))
+                        })
                         .filter(|&u| self.by_node.start[u + 1] > self.by_node.start[u])
                         .collect();
                     let at = |u: usize| [nb.x[u], nb.y[u], nb.z[u], nb.w[u]];
@@ -1861,7 +1884,12 @@ impl LearnedConstraint {
     unsafe fn parts_avx512(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: Option<&mut [f64]>) {
         use std::arch::x86_64::*;
         let n = idx.len();
-        assert!(n <= K_MAX && buf.len() >= n && norms.as_ref().is_none_or(|m| m.len() >= n) && idx.iter().all(|&j| (j as usize) < self.samples.len()));
+        assert!(
+            n <= K_MAX
+                && buf.len() >= n
+                && norms.as_ref().is_none_or(|m| m.len() >= n)
+                && idx.iter().all(|&j| (j as usize) < self.samples.len())
+        );
         let qc = q.conjugate();
         let (ax, ay, az, aw) = (_mm512_set1_pd(qc.x), _mm512_set1_pd(qc.y), _mm512_set1_pd(qc.z), _mm512_set1_pd(qc.w));
         let sp = self.samples.as_ptr().cast::<f64>();
@@ -2007,7 +2035,11 @@ unsafe fn ball_mask_avx512(nb: &NodeBounds, q: Quat, qq: f64, first: usize, coun
             let lanes: u8 = if count - o >= 8 { 0xFF } else { (1u8 << (count - o)) - 1 };
             // SAFETY: masked-off lanes are not read; first + count <= len.
             let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(first + o));
-            let dot = _mm512_fmadd_pd(qx, ld(&nb.x), _mm512_fmadd_pd(qy, ld(&nb.y), _mm512_fmadd_pd(qz, ld(&nb.z), _mm512_mul_pd(qw, ld(&nb.w)))));
+            let dot = _mm512_fmadd_pd(
+                qx,
+                ld(&nb.x),
+                _mm512_fmadd_pd(qy, ld(&nb.y), _mm512_fmadd_pd(qz, ld(&nb.z), _mm512_mul_pd(qw, ld(&nb.w)))),
+            );
             let dot = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(dot), abs));
             let d2 = _mm512_fmadd_pd(minus2, dot, _mm512_add_pd(ld(&nb.norm2), qqv));
             let lim = _mm512_add_pd(ld(&nb.radius), tv);
@@ -2049,10 +2081,7 @@ impl LearnedConstraint {
             // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
             let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
             let d = _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
-                    _mm512_mul_pd(qz, ld(&b.z)),
-                ),
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
                 _mm512_mul_pd(qw, ld(&b.w)),
             );
             // -|d|: set the sign bit.
@@ -2103,10 +2132,7 @@ impl LearnedConstraint {
             // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
             let ld = |c: &[f64]| _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(t));
             let d = _mm512_add_pd(
-                _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))),
-                    _mm512_mul_pd(qz, ld(&b.z)),
-                ),
+                _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
                 _mm512_mul_pd(qw, ld(&b.w)),
             );
             let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(d), sign));
@@ -2286,7 +2312,8 @@ impl LearnedConstraint {
         while t < m {
             let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
             // SAFETY: lanes below m - t were written above.
-            let (kv, iv) = unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
+            let (kv, iv) =
+                unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
             (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
             t += 8;
         }
@@ -2322,7 +2349,11 @@ impl LearnedConstraint {
                     cache = (key, mask_radius(qq, key));
                 }
                 // SAFETY: AVX-512F (this function's); first + count <= nodes.
-                if cache.1.is_finite() { unsafe { self.scan_mask_avx512(q, qq, first, count, cache.1) } } else { all }
+                if cache.1.is_finite() {
+                    unsafe { self.scan_mask_avx512(q, qq, first, count, cache.1) }
+                } else {
+                    all
+                }
             };
             while m != 0 {
                 let a = m.trailing_zeros() as usize;
@@ -2416,7 +2447,13 @@ impl LearnedConstraint {
                 let count = (last + 1 - chunk).min(64);
                 let tr = radius(out);
                 // SAFETY: AVX-512F (this function's); chunk + count <= tiles.
-                let mut m = if tr.is_finite() { unsafe { ball_mask_avx512(&t.balls, q, qq, chunk, count, tr) } } else if count == 64 { u64::MAX } else { (1u64 << count) - 1 };
+                let mut m = if tr.is_finite() {
+                    unsafe { ball_mask_avx512(&t.balls, q, qq, chunk, count, tr) }
+                } else if count == 64 {
+                    u64::MAX
+                } else {
+                    (1u64 << count) - 1
+                };
                 while m != 0 {
                     let tile = chunk + m.trailing_zeros() as usize;
                     m &= m - 1;
@@ -3090,10 +3127,8 @@ mod tests {
         let (mut kept, mut dropped) = (0, 0);
         // The fitted locality, and smaller ones that leave more out.
         let fitted_locality = c.locality;
-        for (q, scale) in random_quats(400, 23)
-            .into_iter()
-            .chain(data.iter().step_by(29).copied())
-            .flat_map(|q| [(q, 1.0), (q, 0.25), (q, 0.05)])
+        for (q, scale) in
+            random_quats(400, 23).into_iter().chain(data.iter().step_by(29).copied()).flat_map(|q| [(q, 1.0), (q, 0.25), (q, 0.05)])
         {
             c.locality = fitted_locality * scale;
             let half = c.locality / 2.0;
@@ -3105,7 +3140,11 @@ mod tests {
                 let a = q.angle_to(c.samples[j as usize]);
                 if (a - (first + c.locality)).abs() > 1e-9 {
                     assert_eq!(local.contains(&j), a <= first + c.locality, "angle {a} nearest {first}");
-                    if local.contains(&j) { kept += 1 } else { dropped += 1 }
+                    if local.contains(&j) {
+                        kept += 1
+                    } else {
+                        dropped += 1
+                    }
                 }
             }
         }
@@ -3158,7 +3197,12 @@ mod tests {
         let centre = Quat::IDENTITY;
         let mid = Quat::from_axis_angle(Vec3::Z, 0.6);
         assert!(c.signed_distance(centre) < c.signed_distance(mid));
-        assert!((c.signed_distance(centre) + 1.2).abs() < 0.1, "centre {} boundary {}", c.signed_distance(centre), c.boundary_samples().len());
+        assert!(
+            (c.signed_distance(centre) + 1.2).abs() < 0.1,
+            "centre {} boundary {}",
+            c.signed_distance(centre),
+            c.boundary_samples().len()
+        );
     }
 
     /// Random unit quaternions (normalised 4-D points from an LCG).
@@ -3180,12 +3224,8 @@ mod tests {
     /// The plain definition of the k nearest: every candidate's key, sorted
     /// by (key, index), the first k.
     fn nearest_reference(c: &LearnedConstraint, q: Quat, skip: Option<u32>) -> Vec<(u64, u32)> {
-        let mut all: Vec<(f64, u32)> = c
-            .candidates(q)
-            .into_iter()
-            .filter(|&j| Some(j) != skip)
-            .map(|j| (-q.dot(c.samples[j as usize]).abs(), j))
-            .collect();
+        let mut all: Vec<(f64, u32)> =
+            c.candidates(q).into_iter().filter(|&j| Some(j) != skip).map(|j| (-q.dot(c.samples[j as usize]).abs(), j)).collect();
         all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         all.truncate(c.params.k);
         all.into_iter().map(|(k, j)| (k.to_bits(), j)).collect()
@@ -3254,8 +3294,7 @@ mod tests {
         let len = c.lists.len;
         assert_eq!(len, LIST_LEN);
         for i in (0..data.len()).step_by(997) {
-            let mut all: Vec<(f64, u32)> =
-                (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
+            let mut all: Vec<(f64, u32)> = (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
             all.select_nth_unstable_by(len, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             let mut want: Vec<(f64, u32)> = all[..len].to_vec();
             want.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -3277,30 +3316,32 @@ mod tests {
                 *q = -*q;
             }
         }
-        for (data, lattice) in [(cone.clone(), Lattice::grid(8, 8)), (twist, Lattice::cube(4, 4, 4)), (cone[..100].to_vec(), Lattice::grid(2, 2))] {
-        let c = fitted(LearnedParams::default(), &data, lattice);
-        let len = c.lists.len;
-        assert_eq!(len, LIST_LEN);
-        for i in 0..data.len() {
-            let (idx, rad) = (&c.lists.index[i * len..(i + 1) * len], &c.lists.chord[i * len..(i + 1) * len]);
-            // The plain definition: every other sample by (key, index).
-            let mut all: Vec<(f64, u32)> =
-                (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
-            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let want: Vec<u32> = all[..len].iter().map(|p| p.1).collect();
-            assert_eq!(idx, &want[..], "sample {i}");
-            // The portable construction agrees.
-            assert_eq!(c.list_of_plain(i, len), (idx.to_vec(), rad.to_vec()));
-            // Chords are lower bounds, ascending; the rest lie beyond the last.
-            for (t, &j) in idx.iter().enumerate() {
-                let x = data[j as usize];
-                let exact = sign_free_dist2(data[i], x).sqrt();
-                assert!(f64::from(rad[t]) <= exact && exact - f64::from(rad[t]) < 1e-6, "sample {i} entry {t}");
-                assert!(t == 0 || rad[t - 1] <= rad[t]);
+        for (data, lattice) in
+            [(cone.clone(), Lattice::grid(8, 8)), (twist, Lattice::cube(4, 4, 4)), (cone[..100].to_vec(), Lattice::grid(2, 2))]
+        {
+            let c = fitted(LearnedParams::default(), &data, lattice);
+            let len = c.lists.len;
+            assert_eq!(len, LIST_LEN);
+            for i in 0..data.len() {
+                let (idx, rad) = (&c.lists.index[i * len..(i + 1) * len], &c.lists.chord[i * len..(i + 1) * len]);
+                // The plain definition: every other sample by (key, index).
+                let mut all: Vec<(f64, u32)> =
+                    (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
+                all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let want: Vec<u32> = all[..len].iter().map(|p| p.1).collect();
+                assert_eq!(idx, &want[..], "sample {i}");
+                // The portable construction agrees.
+                assert_eq!(c.list_of_plain(i, len), (idx.to_vec(), rad.to_vec()));
+                // Chords are lower bounds, ascending; the rest lie beyond the last.
+                for (t, &j) in idx.iter().enumerate() {
+                    let x = data[j as usize];
+                    let exact = sign_free_dist2(data[i], x).sqrt();
+                    assert!(f64::from(rad[t]) <= exact && exact - f64::from(rad[t]) < 1e-6, "sample {i} entry {t}");
+                    assert!(t == 0 || rad[t - 1] <= rad[t]);
+                }
+                let beyond = all[len..].iter().map(|p| sign_free_dist2(data[i], data[p.1 as usize]).sqrt());
+                assert!(beyond.fold(f64::INFINITY, f64::min) >= f64::from(rad[len - 1]));
             }
-            let beyond = all[len..].iter().map(|p| sign_free_dist2(data[i], data[p.1 as usize]).sqrt());
-            assert!(beyond.fold(f64::INFINITY, f64::min) >= f64::from(rad[len - 1]));
-        }
         }
     }
 
@@ -3337,13 +3378,17 @@ mod tests {
                             // With the winner, and without it where it is
                             // known to be the pivot's node or a neighbour.
                             let near = c.som.lattice().chebyshev(win, c.owner[pivot as usize] as usize) <= 1;
-                                            let ws: &[Option<usize>] = if near { &[Some(win), None] } else { &[Some(win)] };
+                            let ws: &[Option<usize>] = if near { &[Some(win), None] } else { &[Some(win)] };
                             for &w in ws {
                                 let mut got = Nearest::new();
                                 if c.nearest_by_list(q, w, pivot, &mut got) {
                                     proved += 1;
                                     let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                                    assert_eq!(got, want, "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {} winner {w:?}", c.simd);
+                                    assert_eq!(
+                                        got, want,
+                                        "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {} winner {w:?}",
+                                        c.simd
+                                    );
                                 }
                             }
                         }
@@ -3384,8 +3429,12 @@ mod tests {
                 queries.extend(data.iter().step_by(37).copied());
                 // Off unit length too (outside the documented precondition,
                 // but the scan should still be the plain definition).
-                let scaled: Vec<Quat> =
-                    queries.iter().step_by(3).zip([0.5, 3.0].iter().cycle()).map(|(q, &f)| Quat::from_xyzw(q.x * f, q.y * f, q.z * f, q.w * f)).collect();
+                let scaled: Vec<Quat> = queries
+                    .iter()
+                    .step_by(3)
+                    .zip([0.5, 3.0].iter().cycle())
+                    .map(|(q, &f)| Quat::from_xyzw(q.x * f, q.y * f, q.z * f, q.w * f))
+                    .collect();
                 queries.extend(scaled);
                 // The vector scan where the CPU has it, and the portable one.
                 let mut portable = c.clone();
@@ -3430,7 +3479,11 @@ mod tests {
             for &q in &queries {
                 let full = c.hull_distance(q) <= lim;
                 assert_eq!(c.is_valid(q), full, "margin {margin} q {q:?}");
-                if full { inside += 1 } else { outside += 1 }
+                if full {
+                    inside += 1
+                } else {
+                    outside += 1
+                }
             }
             assert!(inside > 300 && outside > 300, "{inside} inside, {outside} outside");
             // A margin changed after the fit moves the shortcuts with it.
@@ -3552,7 +3605,11 @@ mod tests {
             }
             best.1
         };
-        if out.dot(q) < 0.0 { -out } else { out }
+        if out.dot(q) < 0.0 {
+            -out
+        } else {
+            out
+        }
     }
 
     #[test]
@@ -3702,7 +3759,9 @@ mod tests {
         let holed: Vec<Quat> = full.iter().copied().filter(|s| centres.iter().all(|c| c.angle_to(*s) > hole)).collect();
         // (And a locality cut to a third: then it decides which samples
         // are local.)
-        for (k, reach, data, scale) in [(3, 4, &holed, 1.0), (4, 4, &holed, 1.0), (16, 0, &full, 1.0), (16, 1, &holed, 1.0), (16, 4, &holed, 0.3)] {
+        for (k, reach, data, scale) in
+            [(3, 4, &holed, 1.0), (4, 4, &holed, 1.0), (16, 0, &full, 1.0), (16, 1, &holed, 1.0), (16, 4, &holed, 0.3)]
+        {
             let mut c = fitted(LearnedParams { k, reach, margin: 0.0, ..LearnedParams::default() }, data, Lattice::grid(16, 16));
             if scale != 1.0 {
                 c.locality *= scale;

@@ -44,11 +44,7 @@ impl Vec3 {
 
     #[inline]
     pub fn cross(self, o: Vec3) -> Vec3 {
-        Vec3::new(
-            self.y * o.z - self.z * o.y,
-            self.z * o.x - self.x * o.z,
-            self.x * o.y - self.y * o.x,
-        )
+        Vec3::new(self.y * o.z - self.z * o.y, self.z * o.x - self.x * o.z, self.x * o.y - self.y * o.x)
     }
 
     #[inline]
@@ -486,31 +482,19 @@ mod tests {
 
     #[test]
     fn zero_quaternion_is_an_error() {
-        assert_eq!(
-            Quat::from_xyzw(0.0, 0.0, 0.0, 0.0).try_normalize(),
-            Err(Error::ZeroNorm { what: "quaternion", index: 0 })
-        );
+        assert_eq!(Quat::from_xyzw(0.0, 0.0, 0.0, 0.0).try_normalize(), Err(Error::ZeroNorm { what: "quaternion", index: 0 }));
     }
 
     #[test]
     fn nan_quaternion_is_an_error() {
-        assert_eq!(
-            Quat::from_xyzw(f64::NAN, 0.0, 0.0, 1.0).try_normalize(),
-            Err(Error::NonFinite { what: "quaternion", index: 0 })
-        );
+        assert_eq!(Quat::from_xyzw(f64::NAN, 0.0, 0.0, 1.0).try_normalize(), Err(Error::NonFinite { what: "quaternion", index: 0 }));
     }
 
     #[test]
     fn normalize_all_reports_first_bad_row_and_writes_nothing() {
-        let mut qs = vec![
-            Quat::from_xyzw(0.0, 0.0, 0.0, 2.0),
-            Quat::from_xyzw(0.0, 0.0, 0.0, 0.0),
-        ];
+        let mut qs = vec![Quat::from_xyzw(0.0, 0.0, 0.0, 2.0), Quat::from_xyzw(0.0, 0.0, 0.0, 0.0)];
         let before = qs.clone();
-        assert_eq!(
-            normalize_all(&mut qs),
-            Err(Error::ZeroNorm { what: "quaternion", index: 1 })
-        );
+        assert_eq!(normalize_all(&mut qs), Err(Error::ZeroNorm { what: "quaternion", index: 1 }));
         assert_eq!(qs, before);
     }
 
@@ -541,14 +525,8 @@ mod tests {
 
     #[test]
     fn canonical_follows_scipy_rule() {
-        assert_eq!(
-            Quat::from_xyzw(0.0, -1.0, 0.0, 0.0).canonical(),
-            Quat::from_xyzw(0.0, 1.0, 0.0, 0.0)
-        );
-        assert_eq!(
-            Quat::from_xyzw(1.0, 0.0, 0.0, -1.0).canonical(),
-            Quat::from_xyzw(-1.0, 0.0, 0.0, 1.0)
-        );
+        assert_eq!(Quat::from_xyzw(0.0, -1.0, 0.0, 0.0).canonical(), Quat::from_xyzw(0.0, 1.0, 0.0, 0.0));
+        assert_eq!(Quat::from_xyzw(1.0, 0.0, 0.0, -1.0).canonical(), Quat::from_xyzw(-1.0, 0.0, 0.0, 1.0));
     }
 
     #[test]

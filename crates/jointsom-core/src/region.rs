@@ -54,8 +54,7 @@ pub trait SwingRegion: Sync + Send {
 }
 
 fn unit(v: Vec3, name: &'static str) -> Result<Vec3> {
-    v.try_normalize()
-        .map_err(|_| invalid(name, "a finite non-zero 3-vector", format!("{v:?}")))
+    v.try_normalize().map_err(|_| invalid(name, "a finite non-zero 3-vector", format!("{v:?}")))
 }
 
 fn angle_param(name: &'static str, a: f64, lo: f64, hi: f64) -> Result<f64> {
@@ -231,7 +230,6 @@ impl SwingRegion for EllipticCap {
         theta <= self.boundary_angle(phi) + crate::constraint::BOUNDARY_TOL
     }
 
-
     fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
         self.boundary_nearest(v)
     }
@@ -309,10 +307,7 @@ impl CapMinusCap {
         // The nearest point of a circle arc is its projection or an
         // endpoint; the farthest-point branch of each circle is never the
         // answer, but if a projection was cut away the endpoints cover it.
-        cands
-            .into_iter()
-            .map(|p| (p, p.angle_to(v)))
-            .fold((v, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best })
+        cands.into_iter().map(|p| (p, p.angle_to(v))).fold((v, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best })
     }
 }
 
@@ -320,7 +315,6 @@ impl SwingRegion for CapMinusCap {
     fn contains(&self, v: Vec3) -> bool {
         self.outer.contains(v) && !self.in_hole_open(v)
     }
-
 
     fn nearest_on_boundary(&self, v: Vec3) -> (Vec3, f64) {
         self.boundary_nearest(v)
@@ -520,11 +514,8 @@ impl SwingTwist {
         let (swing, _) = q.swing_twist(self.axis);
         let (theta, tw) = self.angles(q);
         let v = swing.vector();
-        let s = if theta > self.max_swing && v.norm() > 0.0 {
-            Quat::from_axis_angle(v.scale(1.0 / v.norm()), self.max_swing)
-        } else {
-            swing
-        };
+        let s =
+            if theta > self.max_swing && v.norm() > 0.0 { Quat::from_axis_angle(v.scale(1.0 / v.norm()), self.max_swing) } else { swing };
         let t = Quat::from_axis_angle(self.axis, tw.clamp(self.twist_min, self.twist_max));
         let r = s * t;
         if r.dot(q) < 0.0 {

@@ -90,10 +90,7 @@ impl Lattice {
                 return Err(invalid(name, "an integer >= 1", v));
             }
         }
-        let n = self
-            .rows
-            .checked_mul(self.cols)
-            .and_then(|v| v.checked_mul(self.layers));
+        let n = self.rows.checked_mul(self.cols).and_then(|v| v.checked_mul(self.layers));
         match n {
             Some(n) if n <= u32::MAX as usize => Ok(()),
             _ => Err(invalid(
@@ -183,11 +180,7 @@ impl Schedule {
         unit("lr_min", self.lr_min, false)?;
         unit("lr_factor", self.lr_factor, true)?;
         if self.lr_min > self.lr_initial {
-            return Err(invalid(
-                "lr_min",
-                format!("at most lr_initial ({})", self.lr_initial),
-                self.lr_min,
-            ));
+            return Err(invalid("lr_min", format!("at most lr_initial ({})", self.lr_initial), self.lr_min));
         }
         let nonneg = |name: &'static str, v: f64| -> Result<()> {
             if v.is_finite() && (0.0..1e6).contains(&v) {
@@ -200,11 +193,7 @@ impl Schedule {
         nonneg("radius_min", self.radius_min)?;
         unit("radius_factor", self.radius_factor, true)?;
         if self.radius_min > self.radius_initial {
-            return Err(invalid(
-                "radius_min",
-                format!("at most radius_initial ({})", self.radius_initial),
-                self.radius_min,
-            ));
+            return Err(invalid("radius_min", format!("at most radius_initial ({})", self.radius_initial), self.radius_min));
         }
         for (name, v) in [("lr_period", self.lr_period), ("radius_period", self.radius_period)] {
             if v == 0 {
@@ -242,13 +231,7 @@ pub struct SomParams {
 impl Default for SomParams {
     /// The paper's 900-node (30 x 30) configuration.
     fn default() -> Self {
-        SomParams {
-            lattice: Lattice::grid(30, 30),
-            schedule: Schedule::default(),
-            max_epochs: 10_000,
-            init_range: 0.1,
-            tol: 0.0,
-        }
+        SomParams { lattice: Lattice::grid(30, 30), schedule: Schedule::default(), max_epochs: 10_000, init_range: 0.1, tol: 0.0 }
     }
 }
 
@@ -432,11 +415,7 @@ impl Som {
     pub fn from_prototypes(lattice: Lattice, prototypes: &[Quat]) -> Result<Som> {
         lattice.check()?;
         if prototypes.len() != lattice.len() {
-            return Err(Error::LengthMismatch {
-                what: "prototypes against lattice nodes",
-                left: prototypes.len(),
-                right: lattice.len(),
-            });
+            return Err(Error::LengthMismatch { what: "prototypes against lattice nodes", left: prototypes.len(), right: lattice.len() });
         }
         if let Some(i) = prototypes.iter().position(|p| !p.is_finite()) {
             return Err(Error::NonFinite { what: "prototype", index: i });
@@ -448,14 +427,8 @@ impl Som {
         let (wx, wy, wz, ww) = (column(|p| p.x), column(|p| p.y), column(|p| p.z), column(|p| p.w));
         let single = |v: &Column<f64>| Column::padded(v.iter().map(|&c| c as f32), padded, f32::INFINITY);
         let (fx, fy, fz, fw) = (single(&wx), single(&wy), single(&wz), single(&ww));
-        let sq32 = Column::padded(
-            (0..prototypes.len()).map(|i| norm32([fx[i], fy[i], fz[i], fw[i]])),
-            padded,
-            f32::INFINITY,
-        );
-        let max_abs = prototypes
-            .iter()
-            .fold(0.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()).max(p.z.abs()).max(p.w.abs()));
+        let sq32 = Column::padded((0..prototypes.len()).map(|i| norm32([fx[i], fy[i], fz[i], fw[i]])), padded, f32::INFINITY);
+        let max_abs = prototypes.iter().fold(0.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()).max(p.z.abs()).max(p.w.abs()));
         Ok(Som {
             lattice,
             kernel: Kernel::detect(),
@@ -552,8 +525,7 @@ impl Som {
             let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
             let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
             let norms = self.norms.get_or_init(|| crate::kernels::norms32(w));
-            let (i, d, flipped) =
-                crate::kernels::winner_dot_screened(self.kernel, w, s, norms, q.to_array(), mode == SignMode::Nearest);
+            let (i, d, flipped) = crate::kernels::winner_dot_screened(self.kernel, w, s, norms, q.to_array(), mode == SignMode::Nearest);
             return Winner { index: i as u32, dist2: d, flipped };
         }
         self.winner_two_pass(q, mode)
@@ -578,10 +550,7 @@ impl Som {
     /// The winners of many queries, in parallel on the current rayon pool.
     /// The answer for each query does not depend on the thread count.
     pub fn winners(&self, qs: &[Quat], mode: SignMode) -> Vec<Winner> {
-        qs.par_iter()
-            .with_min_len(512)
-            .map(|&q| self.winner(q, mode))
-            .collect()
+        qs.par_iter().with_min_len(512).map(|&q| self.winner(q, mode)).collect()
     }
 
     /// [`Som::winners`] written straight into three output columns (index,
@@ -592,16 +561,14 @@ impl Som {
     pub fn winners_into(&self, qs: &[Quat], mode: SignMode, index: &mut [u32], dist2: &mut [f64], flipped: &mut [bool]) {
         assert!(index.len() == qs.len() && dist2.len() == qs.len() && flipped.len() == qs.len(), "output lengths");
         const CHUNK: usize = 2048;
-        qs.par_chunks(CHUNK)
-            .zip(index.par_chunks_mut(CHUNK))
-            .zip(dist2.par_chunks_mut(CHUNK))
-            .zip(flipped.par_chunks_mut(CHUNK))
-            .for_each(|(((q, i), d), f)| {
+        qs.par_chunks(CHUNK).zip(index.par_chunks_mut(CHUNK)).zip(dist2.par_chunks_mut(CHUNK)).zip(flipped.par_chunks_mut(CHUNK)).for_each(
+            |(((q, i), d), f)| {
                 for k in 0..q.len() {
                     let w = self.winner(q[k], mode);
                     (i[k], d[k], f[k]) = (w.index, w.dist2, w.flipped);
                 }
-            });
+            },
+        );
     }
 
     /// `f` of each query's winner, written into `out` in parallel (for
@@ -814,12 +781,7 @@ fn node_boxes(l: Lattice, radius: usize) -> Vec<NodeBox> {
 /// assert_eq!(som.len(), 16);
 /// assert!(summary.n_epochs >= 2);
 /// ```
-pub fn train(
-    params: &SomParams,
-    data: &[Quat],
-    seed: u64,
-    progress: &mut dyn FnMut(&EpochReport) -> bool,
-) -> Result<(Som, TrainSummary)> {
+pub fn train(params: &SomParams, data: &[Quat], seed: u64, progress: &mut dyn FnMut(&EpochReport) -> bool) -> Result<(Som, TrainSummary)> {
     train_with_kernel(params, data, seed, Kernel::detect(), progress)
 }
 
@@ -877,13 +839,7 @@ pub fn train_with_kernel(
         }
         summary.n_epochs = t + 1;
         summary.changed_last = changed;
-        let report = EpochReport {
-            epoch: t,
-            max_epochs: params.max_epochs,
-            learning_rate: lr,
-            neighbourhood: radius,
-            changed,
-        };
+        let report = EpochReport { epoch: t, max_epochs: params.max_epochs, learning_rate: lr, neighbourhood: radius, changed };
         if !progress(&report) {
             return Err(Error::Cancelled);
         }
@@ -962,10 +918,8 @@ mod tests {
     #[test]
     fn schedule_matches_table_one() {
         let s = Schedule::default();
-        let got: Vec<(f64, usize)> = [0, 9, 10, 19, 20, 30, 39, 40, 59, 60, 1000]
-            .iter()
-            .map(|&t| (s.learning_rate(t), s.neighbourhood(t)))
-            .collect();
+        let got: Vec<(f64, usize)> =
+            [0, 9, 10, 19, 20, 30, 39, 40, 59, 60, 1000].iter().map(|&t| (s.learning_rate(t), s.neighbourhood(t))).collect();
         assert_eq!(
             got,
             vec![
@@ -1013,10 +967,12 @@ mod tests {
         let data = spiral(3000);
         let params = SomParams { lattice: Lattice::grid(12, 12), max_epochs: 5, ..SomParams::default() };
         let (som, _) = train(&params, &data, 4, &mut |_| true).unwrap();
-        let qs: Vec<Quat> = (0..5000).map(|i| {
-            let t = i as f64 * 0.37;
-            Quat::from_xyzw(t.sin(), (1.3 * t).cos(), (0.7 * t).sin(), 0.5 + t.cos()).try_normalize().unwrap()
-        }).collect();
+        let qs: Vec<Quat> = (0..5000)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                Quat::from_xyzw(t.sin(), (1.3 * t).cos(), (0.7 * t).sin(), 0.5 + t.cos()).try_normalize().unwrap()
+            })
+            .collect();
         for mode in [SignMode::Strict, SignMode::Nearest] {
             let want: Vec<isize> = som.winners(&qs, mode).iter().map(|w| w.index as isize).collect();
             for threads in [1, 3] {
@@ -1048,15 +1004,9 @@ mod tests {
     #[test]
     fn empty_or_bad_data_is_rejected() {
         let p = SomParams { lattice: Lattice::grid(2, 2), ..SomParams::default() };
-        assert_eq!(
-            train(&p, &[], 0, &mut |_| true).unwrap_err(),
-            Error::Empty { what: "training quaternions" }
-        );
+        assert_eq!(train(&p, &[], 0, &mut |_| true).unwrap_err(), Error::Empty { what: "training quaternions" });
         let bad = [Quat::IDENTITY, Quat::from_xyzw(0.0, f64::INFINITY, 0.0, 1.0)];
-        assert_eq!(
-            train(&p, &bad, 0, &mut |_| true).unwrap_err(),
-            Error::NonFinite { what: "quaternion", index: 1 }
-        );
+        assert_eq!(train(&p, &bad, 0, &mut |_| true).unwrap_err(), Error::NonFinite { what: "quaternion", index: 1 });
     }
 
     #[test]
@@ -1088,9 +1038,7 @@ mod tests {
                 distinct.dedup();
                 assert!(distinct.len() >= lattice.len() / 3, "{lattice:?}: {} winners", distinct.len());
             }
-            let bits = |som: &Som| -> Vec<[u64; 4]> {
-                som.prototypes().iter().map(|q| q.to_array().map(f64::to_bits)).collect()
-            };
+            let bits = |som: &Som| -> Vec<[u64; 4]> { som.prototypes().iter().map(|q| q.to_array().map(f64::to_bits)).collect() };
             for k in Kernel::available() {
                 let (got, gs) = train_with_kernel(&p, data, 5, k, &mut |_| true).unwrap();
                 assert_eq!(bits(&got), bits(&want), "kernel {} lattice {lattice:?}", k.name());

@@ -4,9 +4,7 @@
 
 use jointsom_core::batch;
 use jointsom_core::constraint::{ConeConstraint, BOUNDARY_TOL};
-use jointsom_core::quat::{
-    check_all, normalize_all, quats_from_flat, vec3s_from_flat, wrap_angle, Quat, Vec3,
-};
+use jointsom_core::quat::{check_all, normalize_all, quats_from_flat, vec3s_from_flat, wrap_angle, Quat, Vec3};
 use jointsom_core::som::{train, Lattice, SignMode, Som, SomParams};
 use jointsom_core::Error;
 use std::f64::consts::{FRAC_1_SQRT_2, FRAC_PI_2, PI};
@@ -39,9 +37,7 @@ fn spread_quats(n: usize) -> Vec<Quat> {
     (0..n)
         .map(|i| {
             let t = i as f64 + 0.5;
-            Quat::from_xyzw((0.9 * t).sin(), (1.7 * t).cos(), (2.3 * t).sin(), (0.4 * t).cos())
-                .try_normalize()
-                .unwrap()
+            Quat::from_xyzw((0.9 * t).sin(), (1.7 * t).cos(), (2.3 * t).sin(), (0.4 * t).cos()).try_normalize().unwrap()
         })
         .collect()
 }
@@ -164,11 +160,7 @@ fn shortest_arc_from_x_near_the_antipode_stays_exact() {
         let q = Quat::shortest_arc(Vec3::X, to);
         assert_eq!(q.x, 0.0);
         assert!(q.w >= 0.0);
-        assert!(
-            vdiff(q.rotate(Vec3::X), to) < 1e-15,
-            "eps {eps}: {:?} vs {to:?}",
-            q.rotate(Vec3::X)
-        );
+        assert!(vdiff(q.rotate(Vec3::X), to) < 1e-15, "eps {eps}: {:?} vs {to:?}", q.rotate(Vec3::X));
         assert!((q.angle() - Vec3::X.angle_to(to)).abs() < 1e-15);
     }
 }
@@ -188,11 +180,7 @@ fn limbs_exactly_on_the_cone_boundary_are_valid_and_unchanged() {
             for &t in &twists {
                 // Swing by exactly m about a perpendicular axis, then twist.
                 let q = Quat::from_axis_angle(p, m) * Quat::from_axis_angle(a, t);
-                assert!(
-                    (cone.swing_angle(q) - m).abs() <= BOUNDARY_TOL,
-                    "axis {a:?}, max {m}: swing {}",
-                    cone.swing_angle(q)
-                );
+                assert!((cone.swing_angle(q) - m).abs() <= BOUNDARY_TOL, "axis {a:?}, max {m}: swing {}", cone.swing_angle(q));
                 assert!(cone.is_valid(q), "boundary limb rejected: axis {a:?}, max {m}, twist {t}");
                 assert_eq!(bits(cone.correct(q)), bits(q));
                 assert!(cone.is_valid(-q));
@@ -296,14 +284,8 @@ fn denormal_and_huge_components_normalise() {
         (Quat::from_xyzw(5e-324, 0.0, 0.0, 0.0), Quat::from_xyzw(1.0, 0.0, 0.0, 0.0)),
         (Quat::from_xyzw(0.0, 0.0, 0.0, -5e-324), Quat::from_xyzw(0.0, 0.0, 0.0, -1.0)),
         (Quat::from_xyzw(1e-310, -1e-310, 1e-310, 1e-310), Quat::from_xyzw(0.5, -0.5, 0.5, 0.5)),
-        (
-            Quat::from_xyzw(f64::MAX, f64::MAX, -f64::MAX, f64::MAX),
-            Quat::from_xyzw(0.5, 0.5, -0.5, 0.5),
-        ),
-        (
-            Quat::from_xyzw(1e308, 0.0, 0.0, 1e308),
-            Quat::from_xyzw(FRAC_1_SQRT_2, 0.0, 0.0, FRAC_1_SQRT_2),
-        ),
+        (Quat::from_xyzw(f64::MAX, f64::MAX, -f64::MAX, f64::MAX), Quat::from_xyzw(0.5, 0.5, -0.5, 0.5)),
+        (Quat::from_xyzw(1e308, 0.0, 0.0, 1e308), Quat::from_xyzw(FRAC_1_SQRT_2, 0.0, 0.0, FRAC_1_SQRT_2)),
         // 1e-300 / 1e300 underflows: the direction is +x.
         (Quat::from_xyzw(1e300, 1e-300, 0.0, 0.0), Quat::from_xyzw(1.0, 0.0, 0.0, 0.0)),
     ];
@@ -329,8 +311,7 @@ fn denormal_and_huge_components_normalise() {
     assert!(vdiff(cone.axis(), Vec3::new(FRAC_1_SQRT_2, FRAC_1_SQRT_2, 0.0)) < 1e-15);
 
     // normalize_all and check_all work on the same rows.
-    let mut rows =
-        vec![Quat::from_xyzw(1e-310, 0.0, 0.0, 0.0), Quat::from_xyzw(0.0, f64::MAX, 0.0, f64::MAX)];
+    let mut rows = vec![Quat::from_xyzw(1e-310, 0.0, 0.0, 0.0), Quat::from_xyzw(0.0, f64::MAX, 0.0, f64::MAX)];
     assert_eq!(check_all(&rows), Ok(()));
     normalize_all(&mut rows).unwrap();
     assert_eq!(rows[0], Quat::from_xyzw(1.0, 0.0, 0.0, 0.0));
@@ -346,21 +327,12 @@ fn zero_and_non_finite_components_are_errors() {
             let q = Quat::from_xyzw(a[0], a[1], a[2], a[3]);
             assert_eq!(q.try_normalize(), Err(Error::NonFinite { what: "quaternion", index: 0 }));
             if slot < 3 {
-                assert_eq!(
-                    q.vector().try_normalize(),
-                    Err(Error::NonFinite { what: "vector", index: 0 })
-                );
+                assert_eq!(q.vector().try_normalize(), Err(Error::NonFinite { what: "vector", index: 0 }));
             }
         }
     }
-    assert_eq!(
-        Quat::from_xyzw(-0.0, 0.0, -0.0, 0.0).try_normalize(),
-        Err(Error::ZeroNorm { what: "quaternion", index: 0 })
-    );
-    assert_eq!(
-        Vec3::new(-0.0, 0.0, 0.0).try_normalize(),
-        Err(Error::ZeroNorm { what: "vector", index: 0 })
-    );
+    assert_eq!(Quat::from_xyzw(-0.0, 0.0, -0.0, 0.0).try_normalize(), Err(Error::ZeroNorm { what: "quaternion", index: 0 }));
+    assert_eq!(Vec3::new(-0.0, 0.0, 0.0).try_normalize(), Err(Error::ZeroNorm { what: "vector", index: 0 }));
 }
 
 #[test]
@@ -402,9 +374,7 @@ fn wrap_angle_edges() {
     assert_eq!(wrap_angle(-0.5), -0.5);
     assert_eq!(wrap_angle(2.0 * PI), 0.0);
     assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-15);
-    assert!(
-        (wrap_angle(-3.0 * PI) - PI).abs() < 1e-15 || (wrap_angle(-3.0 * PI) + PI).abs() < 1e-15
-    );
+    assert!((wrap_angle(-3.0 * PI) - PI).abs() < 1e-15 || (wrap_angle(-3.0 * PI) + PI).abs() < 1e-15);
     assert!((wrap_angle(7.0) - (7.0 - 2.0 * PI)).abs() < 1e-15);
     for k in -50..50 {
         let a = k as f64 * 0.37;
@@ -437,14 +407,8 @@ fn batch_kernels_match_the_scalar_ones_above_the_chunk_size() {
     assert_eq!(batch::multiply(&a, &b), (0..n).map(|i| a[i] * b[i]).collect::<Vec<_>>());
     assert_eq!(batch::rotate(&a, &v), (0..n).map(|i| a[i].rotate(v[i])).collect::<Vec<_>>());
     assert_eq!(batch::limbs(&a, axis), a.iter().map(|q| q.rotate(axis)).collect::<Vec<_>>());
-    assert_eq!(
-        batch::from_limbs(&v, axis),
-        v.iter().map(|&x| Quat::shortest_arc(axis, x)).collect::<Vec<_>>()
-    );
-    assert_eq!(
-        batch::angle_between(&a, &b),
-        (0..n).map(|i| a[i].angle_to(b[i])).collect::<Vec<_>>()
-    );
+    assert_eq!(batch::from_limbs(&v, axis), v.iter().map(|&x| Quat::shortest_arc(axis, x)).collect::<Vec<_>>());
+    assert_eq!(batch::angle_between(&a, &b), (0..n).map(|i| a[i].angle_to(b[i])).collect::<Vec<_>>());
     let (s, t) = batch::swing_twist(&a, axis);
     let (s2, t2): (Vec<Quat>, Vec<Quat>) = a.iter().map(|q| q.swing_twist(axis)).unzip();
     assert_eq!((s, t), (s2, t2));
@@ -516,8 +480,7 @@ fn data_of_one_quaternion() {
 #[test]
 fn nearest_mode_breaks_sign_ties_towards_q_as_given() {
     // q is orthogonal (in 4-D) to the single prototype: |q - w| == |q + w|.
-    let som =
-        Som::from_prototypes(Lattice::grid(1, 1), &[Quat::from_xyzw(1.0, 0.0, 0.0, 0.0)]).unwrap();
+    let som = Som::from_prototypes(Lattice::grid(1, 1), &[Quat::from_xyzw(1.0, 0.0, 0.0, 0.0)]).unwrap();
     let w = som.winner(Quat::IDENTITY, SignMode::Nearest);
     assert_eq!((w.index, w.dist2, w.flipped), (0, 2.0, false));
 }
@@ -550,12 +513,7 @@ fn error_non_finite() {
     assert!(m.contains("prototype 1 has a non-finite component"), "{m}");
     assert!(m.contains("NaN or infinity"), "{m}");
 
-    let mut rows = vec![
-        Quat::IDENTITY,
-        Quat::IDENTITY,
-        Quat::IDENTITY,
-        Quat::from_xyzw(f64::INFINITY, 0.0, 0.0, 1.0),
-    ];
+    let mut rows = vec![Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY, Quat::from_xyzw(f64::INFINITY, 0.0, 0.0, 1.0)];
     let before = rows.clone();
     let e = normalize_all(&mut rows).unwrap_err();
     assert_eq!(e, Error::NonFinite { what: "quaternion", index: 3 });
@@ -571,10 +529,7 @@ fn error_empty() {
     assert_eq!(message(&e), "training quaternions is empty; expected at least one row");
 
     let som = Som::from_prototypes(Lattice::grid(1, 1), &[Quat::IDENTITY]).unwrap();
-    for e in [
-        som.quantization_error(&[], SignMode::Nearest).unwrap_err(),
-        som.topographic_error(&[], SignMode::Strict).unwrap_err(),
-    ] {
+    for e in [som.quantization_error(&[], SignMode::Nearest).unwrap_err(), som.topographic_error(&[], SignMode::Strict).unwrap_err()] {
         assert_eq!(e, Error::Empty { what: "quaternions" });
         assert!(message(&e).contains("quaternions is empty"));
     }
@@ -583,10 +538,7 @@ fn error_empty() {
 #[test]
 fn error_length_mismatch() {
     let e = Som::from_prototypes(Lattice::grid(2, 2), &[Quat::IDENTITY; 3]).unwrap_err();
-    assert_eq!(
-        e,
-        Error::LengthMismatch { what: "prototypes against lattice nodes", left: 3, right: 4 }
-    );
+    assert_eq!(e, Error::LengthMismatch { what: "prototypes against lattice nodes", left: 3, right: 4 });
     let m = message(&e);
     assert!(m.contains("prototypes against lattice nodes"), "{m}");
     assert!(m.contains("expected equal lengths, got 3 and 4"), "{m}");
@@ -610,8 +562,7 @@ fn error_invalid_parameter() {
     assert!(ConeConstraint::new(Vec3::X, PI).is_ok());
 
     // A lattice too large for u32 node indices.
-    let params =
-        SomParams { lattice: Lattice::cube(1 << 11, 1 << 11, 1 << 11), ..SomParams::default() };
+    let params = SomParams { lattice: Lattice::cube(1 << 11, 1 << 11, 1 << 11), ..SomParams::default() };
     let e = train(&params, &[Quat::IDENTITY], 0, &mut |_| true).unwrap_err();
     assert!(matches!(e, Error::InvalidParameter { name: "rows * cols * layers", .. }), "{e:?}");
     assert!(message(&e).contains("2048 x 2048 x 2048"), "{}", message(&e));
@@ -650,7 +601,10 @@ fn error_cancelled() {
 fn swing_twist_near_a_half_turn_with_subnormal_parts() {
     let cases = [
         (Quat::from_xyzw(0.0, -0.015709250059348413, -5.526781450484904e155, -0.0), Vec3::new(0.0, -1.0, 0.0)),
-        (Quat::from_xyzw(0.0, 2.839525588639045e171, -0.0, 2.2250738585072014e-308), Vec3::new(0.5550003218668175, 5e-324, -0.7861428941687265)),
+        (
+            Quat::from_xyzw(0.0, 2.839525588639045e171, -0.0, 2.2250738585072014e-308),
+            Vec3::new(0.5550003218668175, 5e-324, -0.7861428941687265),
+        ),
         (Quat::from_xyzw(0.0, -1.1613669823518846e156, 0.0, -0.5546621194176956), Vec3::new(-1.0, 0.0, 0.0)),
     ];
     for (q, axis) in cases {

@@ -23,11 +23,7 @@ fn check(som: &Som, queries: &[Quat]) {
         for mode in [SignMode::Strict, SignMode::Nearest] {
             let a = som.winner(q, mode);
             let b = som.winner_two_pass(q, mode);
-            assert_eq!(
-                (a.index, a.dist2.to_bits(), a.flipped),
-                (b.index, b.dist2.to_bits(), b.flipped),
-                "query {q:?} mode {mode:?}"
-            );
+            assert_eq!((a.index, a.dist2.to_bits(), a.flipped), (b.index, b.dist2.to_bits(), b.flipped), "query {q:?} mode {mode:?}");
         }
     }
 }
@@ -90,8 +86,12 @@ fn the_tile_index_answers_trained_maps_and_agrees() {
     let data = spiral_cap(3000, 90f64.to_radians());
     let (som, _) = train(&SomParams::default(), &data, 1, &mut |_| true).unwrap();
     let p = som.prototypes();
-    let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
-        (p.iter().map(|q| q.x).collect(), p.iter().map(|q| q.y).collect(), p.iter().map(|q| q.z).collect(), p.iter().map(|q| q.w).collect());
+    let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (
+        p.iter().map(|q| q.x).collect(),
+        p.iter().map(|q| q.y).collect(),
+        p.iter().map(|q| q.z).collect(),
+        p.iter().map(|q| q.w).collect(),
+    );
     let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &w }, som.len()).unwrap();
     let mut rng = Pcg64Mcg::seed_from_u64(9);
     let mut answered = 0;

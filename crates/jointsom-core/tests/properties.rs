@@ -10,9 +10,7 @@
 
 use jointsom_core::constraint::ConeConstraint;
 use jointsom_core::quat::{wrap_angle, Quat, Vec3};
-use jointsom_core::som::{
-    train, EpochReport, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng, Winner,
-};
+use jointsom_core::som::{train, EpochReport, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng, Winner};
 use jointsom_core::Error;
 use proptest::prelude::*;
 use std::f64::consts::PI;
@@ -60,8 +58,7 @@ fn normalise3(x: f64, y: f64, z: f64) -> Option<Vec3> {
 
 /// Unit quaternions from four uniform(-1, 1) components (tiny norms rejected).
 fn uniform_quat() -> impl Strategy<Value = Quat> {
-    (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)
-        .prop_filter_map("tiny norm", |(x, y, z, w)| normalise4(x, y, z, w))
+    (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_filter_map("tiny norm", |(x, y, z, w)| normalise4(x, y, z, w))
 }
 
 /// Unit quaternions, three quarters uniform, one quarter with exact zeros
@@ -73,14 +70,12 @@ fn unit_quat() -> impl Strategy<Value = Quat> {
 }
 
 fn uniform_vec() -> impl Strategy<Value = Vec3> {
-    (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)
-        .prop_filter_map("tiny norm", |(x, y, z)| normalise3(x, y, z))
+    (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_filter_map("tiny norm", |(x, y, z)| normalise3(x, y, z))
 }
 
 /// Unit 3-vectors, including axis-aligned ones and exact zeros.
 fn unit_vec() -> impl Strategy<Value = Vec3> {
-    let sparse = (sparse_component(), sparse_component(), sparse_component())
-        .prop_filter_map("tiny norm", |(x, y, z)| normalise3(x, y, z));
+    let sparse = (sparse_component(), sparse_component(), sparse_component()).prop_filter_map("tiny norm", |(x, y, z)| normalise3(x, y, z));
     prop_oneof![3 => uniform_vec(), 1 => sparse]
 }
 
@@ -168,8 +163,7 @@ fn brute_winner(protos: &[Quat], q: Quat) -> (usize, f64) {
 
 /// Reference best-two: sort by (distance, index).
 fn brute_best_two(protos: &[Quat], q: Quat) -> (usize, usize) {
-    let mut d: Vec<(f64, usize)> =
-        protos.iter().enumerate().map(|(i, p)| (dist2(*p, q), i)).collect();
+    let mut d: Vec<(f64, usize)> = protos.iter().enumerate().map(|(i, p)| (dist2(*p, q), i)).collect();
     d.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1)));
     (d[0].1, d.get(1).map_or(d[0].1, |x| x.1))
 }
@@ -181,10 +175,7 @@ fn check_swing_twist(q: Quat, axis: Vec3) -> Result<(), TestCaseError> {
     prop_assert!((swing.norm() - 1.0).abs() < TOL);
     prop_assert!((twist.norm() - 1.0).abs() < TOL);
     prop_assert!(twist.vector().cross(axis).norm() < TOL, "twist {twist:?} not about {axis:?}");
-    prop_assert!(
-        swing.vector().dot(axis).abs() < TOL,
-        "swing {swing:?} not perpendicular to {axis:?}"
-    );
+    prop_assert!(swing.vector().dot(axis).abs() < TOL, "swing {swing:?} not perpendicular to {axis:?}");
     prop_assert!(swing.w >= 0.0, "swing.w = {:e} for q = {q:?}, axis = {axis:?}", swing.w);
     prop_assert!(vdiff(swing.rotate(axis), q.rotate(axis)) < TOL);
     let ta = q.twist_angle(axis);
@@ -684,11 +675,7 @@ proptest! {
 /// An independent, plain (array-of-structs) implementation of the training
 /// protocol in the module docs, replaying the documented random stream.
 /// Returns the prototypes, epochs run, converged flag and last winners.
-fn reference_train(
-    params: &SomParams,
-    data: &[Quat],
-    seed: u64,
-) -> (Vec<Quat>, usize, bool, Vec<u32>) {
+fn reference_train(params: &SomParams, data: &[Quat], seed: u64) -> (Vec<Quat>, usize, bool, Vec<u32>) {
     let l = params.lattice;
     let s = params.schedule;
     let mut rng = TrainingRng::new(seed);
@@ -698,8 +685,7 @@ fn reference_train(
     let (mut epochs, mut converged) = (0, false);
     for t in 0..params.max_epochs {
         let lr = (s.lr_initial * s.lr_factor.powi((t / s.lr_period) as i32)).max(s.lr_min);
-        let radius = (s.radius_initial * s.radius_factor.powi((t / s.radius_period) as i32))
-            .max(s.radius_min);
+        let radius = (s.radius_initial * s.radius_factor.powi((t / s.radius_period) as i32)).max(s.radius_min);
         let radius = radius.floor() as usize;
         rng.next_order(&mut order);
         let mut changed = 0;
@@ -806,17 +792,14 @@ fn som_results_do_not_depend_on_thread_count() {
     let queries: Vec<Quat> = (0..5000)
         .map(|i| {
             let t = i as f64 * 0.37;
-            Quat::from_xyzw(t.sin(), (1.3 * t).cos(), (0.7 * t).sin(), (2.1 * t).cos())
-                .try_normalize()
-                .unwrap()
+            Quat::from_xyzw(t.sin(), (1.3 * t).cos(), (0.7 * t).sin(), (2.1 * t).cos()).try_normalize().unwrap()
         })
         .collect();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
             assert_eq!(rayon::current_num_threads(), threads);
-            let (som, summary) =
-                train(&som_params(Lattice::cube(3, 3, 2)), &data, 42, &mut |_| true).unwrap();
+            let (som, summary) = train(&som_params(Lattice::cube(3, 3, 2)), &data, 42, &mut |_| true).unwrap();
             let ws = som.winners(&queries, SignMode::Strict);
             let wn = som.winners(&queries, SignMode::Nearest);
             let qe = som.quantization_error(&queries, SignMode::Nearest).unwrap().to_bits();

@@ -7,8 +7,8 @@
 
 use jointsom_core::constraint::ConeConstraint;
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
-use jointsom_core::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
 use jointsom_core::quat::{quats_from_flat, vec3s_from_flat, Quat, Vec3};
+use jointsom_core::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
 use jointsom_core::som::{self, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng};
 use jointsom_core::{batch, Error};
 use numpy::ndarray::Array2;
@@ -24,51 +24,32 @@ create_exception!(
     PyValueError,
     "A quaternion input that is not a usable rotation (NaN, infinity, zero norm, wrong shape)."
 );
-create_exception!(
-    jointsom,
-    InvalidParameterError,
-    PyValueError,
-    "A parameter outside its allowed range."
-);
+create_exception!(jointsom, InvalidParameterError, PyValueError, "A parameter outside its allowed range.");
 
 type Quats<'py> = Bound<'py, PyArray2<f64>>;
 type Floats<'py> = Bound<'py, PyArray1<f64>>;
 
 fn to_py(e: Error) -> PyErr {
     match e {
-        Error::ZeroNorm { .. } | Error::NonFinite { .. } | Error::Empty { .. } => {
-            InvalidQuaternionError::new_err(e.to_string())
-        }
-        Error::LengthMismatch { .. } | Error::InvalidParameter { .. } => {
-            InvalidParameterError::new_err(e.to_string())
-        }
+        Error::ZeroNorm { .. } | Error::NonFinite { .. } | Error::Empty { .. } => InvalidQuaternionError::new_err(e.to_string()),
+        Error::LengthMismatch { .. } | Error::InvalidParameter { .. } => InvalidParameterError::new_err(e.to_string()),
         Error::Cancelled => PyKeyboardInterrupt::new_err(e.to_string()),
     }
 }
 
 fn quats<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Quat]> {
     if a.shape()[1] != 4 {
-        return Err(InvalidQuaternionError::new_err(format!(
-            "{name}: expected shape (n, 4), got {:?}",
-            a.shape()
-        )));
+        return Err(InvalidQuaternionError::new_err(format!("{name}: expected shape (n, 4), got {:?}", a.shape())));
     }
-    let flat = a
-        .as_slice()
-        .map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
+    let flat = a.as_slice().map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
     Ok(quats_from_flat(flat).expect("shape (n, 4)"))
 }
 
 fn vecs<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Vec3]> {
     if a.shape()[1] != 3 {
-        return Err(InvalidQuaternionError::new_err(format!(
-            "{name}: expected shape (n, 3), got {:?}",
-            a.shape()
-        )));
+        return Err(InvalidQuaternionError::new_err(format!("{name}: expected shape (n, 3), got {:?}", a.shape())));
     }
-    let flat = a
-        .as_slice()
-        .map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
+    let flat = a.as_slice().map_err(|_| InvalidQuaternionError::new_err(format!("{name}: expected a C-contiguous array")))?;
     Ok(vec3s_from_flat(flat).expect("shape (n, 3)"))
 }
 
@@ -172,11 +153,7 @@ fn quat_canonical<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResu
 
 /// q[i] applied to v[i] (active rotation).
 #[pyfunction]
-fn quat_rotate<'py>(
-    py: Python<'py>,
-    q: PyReadonlyArray2<'py, f64>,
-    v: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn quat_rotate<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, v: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (q, v) = (quats(&q, "q")?, vecs(&v, "v")?);
     same_len(q.len(), v.len())?;
     let r = detach(py, || batch::rotate(q, v));
@@ -198,11 +175,7 @@ fn quat_angle_between<'py>(
 
 /// Limb directions: `axis` rotated by each quaternion.
 #[pyfunction]
-fn quat_to_limbs<'py>(
-    py: Python<'py>,
-    q: PyReadonlyArray2<'py, f64>,
-    axis: [f64; 3],
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn quat_to_limbs<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, axis: [f64; 3]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
     let r = detach(py, || batch::limbs(q, axis));
     Ok(vec_array(py, r))
@@ -210,11 +183,7 @@ fn quat_to_limbs<'py>(
 
 /// Shortest-arc quaternions from `axis` to each unit limb direction.
 #[pyfunction]
-fn limbs_to_quat<'py>(
-    py: Python<'py>,
-    v: PyReadonlyArray2<'py, f64>,
-    axis: [f64; 3],
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn limbs_to_quat<'py>(py: Python<'py>, v: PyReadonlyArray2<'py, f64>, axis: [f64; 3]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (v, axis) = (vecs(&v, "v")?, axis3(axis)?);
     let r = detach(py, || batch::from_limbs(v, axis));
     Ok(quat_array(py, r))
@@ -222,11 +191,7 @@ fn limbs_to_quat<'py>(
 
 /// Swing-twist split about `axis`: (swing, twist), q = swing * twist.
 #[pyfunction]
-fn quat_swing_twist<'py>(
-    py: Python<'py>,
-    q: PyReadonlyArray2<'py, f64>,
-    axis: [f64; 3],
-) -> PyResult<(Quats<'py>, Quats<'py>)> {
+fn quat_swing_twist<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, axis: [f64; 3]) -> PyResult<(Quats<'py>, Quats<'py>)> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
     let (s, t) = detach(py, || batch::swing_twist(q, axis));
     Ok((quat_array(py, s), quat_array(py, t)))
@@ -234,11 +199,7 @@ fn quat_swing_twist<'py>(
 
 /// Signed twist angles (radians, (-pi, pi]) about `axis`.
 #[pyfunction]
-fn quat_twist_angle<'py>(
-    py: Python<'py>,
-    q: PyReadonlyArray2<'py, f64>,
-    axis: [f64; 3],
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn quat_twist_angle<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, axis: [f64; 3]) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (q, axis) = (quats(&q, "q")?, axis3(axis)?);
     let r = detach(py, || batch::map(q, |q| q.twist_angle(axis)));
     Ok(r.into_pyarray(py))
@@ -450,16 +411,10 @@ impl PySom {
         tol: f64,
     ) -> PyResult<(PySom, Bound<'py, PyDict>)> {
         let get_f = |k: &str| -> PyResult<f64> {
-            schedule
-                .get_item(k)?
-                .ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?
-                .extract()
+            schedule.get_item(k)?.ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?.extract()
         };
         let get_u = |k: &str| -> PyResult<usize> {
-            schedule
-                .get_item(k)?
-                .ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?
-                .extract()
+            schedule.get_item(k)?.ok_or_else(|| InvalidParameterError::new_err(format!("schedule: missing field `{k}`")))?.extract()
         };
         let params = SomParams {
             lattice: lattice(shape),
@@ -486,9 +441,7 @@ impl PySom {
                         py.check_signals()?;
                         match &progress {
                             None => Ok(true),
-                            Some(cb) => cb
-                                .call1(py, (r.epoch, r.max_epochs, r.learning_rate, r.neighbourhood, r.changed))?
-                                .is_truthy(py),
+                            Some(cb) => cb.call1(py, (r.epoch, r.max_epochs, r.learning_rate, r.neighbourhood, r.changed))?.is_truthy(py),
                         }
                     };
                     match step() {
@@ -585,9 +538,7 @@ impl Learned {
         max_iter: usize,
     ) -> PyResult<Self> {
         let samples = quats(&samples, "samples")?.to_vec();
-        let owners = owners
-            .as_slice()
-            .map_err(|_| InvalidParameterError::new_err("owners: expected a C-contiguous uint32 array"))?;
+        let owners = owners.as_slice().map_err(|_| InvalidParameterError::new_err("owners: expected a C-contiguous uint32 array"))?;
         let params = LearnedParams { k, margin, reach, max_iter };
         let inner = LearnedConstraint::new(som.inner.clone(), samples, owners, params).map_err(to_py)?;
         Ok(Learned { inner })

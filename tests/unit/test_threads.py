@@ -43,7 +43,12 @@ def test_learned_batches_in_morton_order_answer_as_small_ones(models):
     _, lc, q = models
     chunks = [q[i:i + 1000] for i in range(0, len(q), 1000)]
     for f in (lc.is_valid, lc.correct, lc.signed_distance, lc.hull_distance):
-        np.testing.assert_array_equal(f(q), np.concatenate([f(c) for c in chunks]))
+        whole = f(q)
+        np.testing.assert_array_equal(whole, np.concatenate([f(c) for c in chunks]))
+        # One row at a time: no hint from a previous row (batches pass one
+        # from row to row within a task; it must not change an answer).
+        for i in range(0, len(q), 97):
+            np.testing.assert_array_equal(f(q[i:i + 1])[0], whole[i])
     assert 0.3 < lc.is_valid(q).mean() < 0.7
 
 

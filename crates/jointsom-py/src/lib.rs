@@ -577,10 +577,24 @@ impl Learned {
         let r = detach(py, || batch::map_coherent(q, |q| c.hull_distance(*q)));
         Ok(r.into_pyarray(py))
     }
+
+    // The learned constraint reads a large model per query: its batches
+    // run in Morton order, each query leaving a hint for the next
+    // (`is_valid_all`, `correct_all`), returned in the input order.
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let q = quats(&q, "q")?;
+        let c = &self.inner;
+        let r = detach(py, || c.is_valid_all(q));
+        Ok(r.into_pyarray(py))
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = quats(&q, "q")?;
+        let c = &self.inner;
+        let r = detach(py, || c.correct_all(q));
+        Ok(quat_array(py, r))
+    }
 }
-// The learned constraint reads a large model per query: its batches run
-// in Morton order (`batch::map_coherent`), returned in the input order.
-constraint_methods!(Learned, map_coherent);
 signed_distance_method!(Learned, map_coherent);
 
 /// The random stream of a training run, for replaying it independently:

@@ -71,6 +71,16 @@ def _check_rows(arr: np.ndarray, name: str, width: int, what: str, hint: str, al
     return arr
 
 
+def one_quat(q, scalar_first: bool):
+    """``q`` itself when it is one scalar-last quaternion as a contiguous
+    float64 array of shape (4,): a single call's fast path, whose binding
+    checks it as :func:`as_quats` would and answers ``None`` (take the full
+    path) unless it is clean. ``None`` for anything else."""
+    if type(q) is np.ndarray and q.shape == (4,) and q.dtype == np.float64 and not scalar_first and q.flags.c_contiguous:
+        return q
+    return None
+
+
 def as_quats(q, *, scalar_first: bool = False, name: str = "q", normalize: bool = True) -> tuple[np.ndarray, bool]:
     """Return ``(array (n, 4) scalar-last float64, was_single)``.
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_axis, as_quats, check_choice, check_float, check_int, output_quats, output_rows
+from ._validation import UNIT_TOL, as_axis, as_quats, check_choice, check_float, check_int, one_quat, output_quats, output_rows
 from .errors import InvalidParameterError, NotFittedError
 from .quat import X_AXIS, align_hemisphere
 from .som import QuaternionSOM
@@ -241,6 +241,10 @@ class LearnedConstraint:
     def is_valid(self, q, *, scalar_first: bool = False):
         """Whether each orientation is inside the learned region."""
         inner = self._fitted()
+        if (one := one_quat(q, scalar_first)) is not None:
+            r = inner.is_valid_one(one, UNIT_TOL)
+            if r is not None:
+                return np.bool_(r)
         arr, single = as_quats(q, scalar_first=scalar_first)
         return output_rows(inner.is_valid(arr), single)
 
@@ -253,6 +257,10 @@ class LearnedConstraint:
         inner = self._fitted()
         if self.mode == "paper":
             return self.som_.correct(q, scalar_first=scalar_first)
+        if (one := one_quat(q, scalar_first)) is not None:
+            r = inner.correct_one(one, UNIT_TOL)
+            if r is not None:
+                return r
         arr, single = as_quats(q, scalar_first=scalar_first)
         return output_quats(inner.correct(arr), single, scalar_first)
 

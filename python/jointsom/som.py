@@ -14,10 +14,12 @@ import numpy as np
 
 from . import _core
 from ._validation import (
+    UNIT_TOL,
     as_quats,
     check_choice,
     check_float,
     check_int,
+    one_quat,
     output_quats,
     output_rows,
     seed_from,
@@ -268,6 +270,10 @@ class QuaternionSOM:
     def winner(self, q, *, scalar_first: bool = False):
         """Index of the winning node for each orientation (scalar-last ``q``
         unless ``scalar_first``); an int for a single quaternion."""
+        if (one := one_quat(q, scalar_first)) is not None:
+            r = self._fitted().winner_one(one, self.sign == "strict", UNIT_TOL)
+            if r is not None:
+                return np.intp(r)
         som, arr, single, strict = self._query(q, scalar_first)
         return output_rows(som.winner_indices(arr, strict), single)
 
@@ -282,6 +288,10 @@ class QuaternionSOM:
         """The paper's correction: each orientation's winning prototype,
         normalised to a unit quaternion, in the training data's hemisphere.
         Returned scalar-last unless ``scalar_first``."""
+        if (one := one_quat(q, scalar_first)) is not None:
+            r = self._fitted().correct_one(one, self.sign == "strict", UNIT_TOL)
+            if r is not None:
+                return r
         som, arr, single, strict = self._query(q, scalar_first)
         return output_quats(som.correct(arr, strict), single, scalar_first)
 

@@ -194,3 +194,45 @@ def test_progress_callback_runs_and_interrupts_cleanly(cone_data, monkeypatch):
     assert len(calls) == 3
     with pytest.raises(js.NotFittedError):
         m.prototypes_
+
+
+def test_single_call_fast_path_answers_as_the_array_path(fitted, rng):
+    # A (4,) float64 array takes a fast path (checks in Rust); anything
+    # else, or a row that needs normalising or is bad, the array path.
+    # Same answers and types either way.
+    import warnings
+
+    lc = js.LearnedConstraint(12, 12, random_state=3).fit(js.sample_cone(1500, 90, rng=11))
+    qs = np.vstack([Rotation.random(200, random_state=5).as_quat(), js.sample_sphere(200, rng=6)])
+    for m in (fitted, js.QuaternionSOM(12, 12, sign="strict", random_state=3).fit(js.sample_cone(1500, 90, rng=11))):
+        w, c = m.winner(qs), m.correct(qs)
+        for i, q in enumerate(qs):
+            got = m.winner(q)
+            assert type(got) is type(m.winner(q.tolist())) and got == w[i]
+            np.testing.assert_array_equal(m.correct(q), c[i])
+    v, c = lc.is_valid(qs), lc.correct(qs)
+    assert 0 < v.sum() < len(v)
+    for i, q in enumerate(qs):
+        got = lc.is_valid(q)
+        assert type(got) is type(lc.is_valid(q.tolist())) and got == v[i]
+        np.testing.assert_array_equal(lc.correct(q), c[i])
+    # Rows the fast path hands on: non-unit (normalised, one warning),
+    # non-finite (the array path's error), a strided view, scalar-first.
+    q = qs[0]
+    with pytest.warns(js.NonUnitQuaternionWarning):
+        assert fitted.winner(q * 3.0) == fitted.winner(q)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert lc.is_valid(q * (1 + 1e-9)) == lc.is_valid(q)
+    for f in (fitted.winner, fitted.correct, lc.is_valid, lc.correct):
+        with pytest.raises(js.InvalidQuaternionError, match="NaN"):
+            f(np.array([0.0, np.nan, 0.0, 1.0]))
+        with pytest.raises(js.InvalidQuaternionError, match="zero"):
+            f(np.zeros(4))
+    strided = np.repeat(q, 2)[::2]
+    assert not strided.flags.c_contiguous and fitted.winner(strided) == fitted.winner(q)
+    np.testing.assert_array_equal(fitted.correct(q[[3, 0, 1, 2]], scalar_first=True), fitted.correct(q)[[3, 0, 1, 2]])
+    with pytest.raises(js.NotFittedError):
+        js.QuaternionSOM().winner(q)
+    with pytest.raises(js.NotFittedError):
+        js.LearnedConstraint().is_valid(q)

@@ -587,13 +587,27 @@ impl Som {
         });
     }
 
+    /// Each prototype normalised (computed once, on first use).
+    fn unit_prototypes(&self) -> &[Result<Quat>] {
+        self.units.get_or_init(|| (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect())
+    }
+
+    /// The paper's correction of one query (as [`Self::correct_all`]).
+    ///
+    /// # Errors
+    /// A winning prototype of zero norm.
+    pub fn correct(&self, q: Quat, mode: SignMode) -> Result<Quat> {
+        let i = self.winner(q, mode).index as usize;
+        self.unit_prototypes()[i].clone().map_err(|e| crate::quat::with_index(e, i))
+    }
+
     /// The paper's correction of each query: its winner's weights,
     /// normalised (each prototype once), in parallel.
     ///
     /// # Errors
     /// A winning prototype of zero norm.
     pub fn correct_all(&self, qs: &[Quat], mode: SignMode) -> Result<Vec<Quat>> {
-        let unit = self.units.get_or_init(|| (0..self.len()).map(|i| self.prototype(i).try_normalize()).collect());
+        let unit = self.unit_prototypes();
         if unit.iter().all(|u| u.is_ok()) {
             // Every prototype has a direction (the usual case): an indexed
             // collect, written in place, with no error to carry.

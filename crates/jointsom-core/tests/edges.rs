@@ -494,6 +494,24 @@ fn message(e: &Error) -> String {
 }
 
 #[test]
+fn single_paper_correction_is_the_batch_one_and_names_a_zero_prototype() {
+    // A map with a zero-norm node: the correction of a query it wins is an
+    // error naming the node, one at a time as in a batch; other queries
+    // get their winner's unit weights, the same bits as the batch.
+    let p = [Quat::from_xyzw(0.0, 0.0, 0.0, 0.0), Quat::IDENTITY, Quat::from_xyzw(2.0, 0.0, 0.0, 0.0)];
+    let som = Som::from_prototypes(Lattice::grid(1, 3), &p).unwrap();
+    let far = Quat::from_xyzw(0.0, 0.0, 1.0, 0.0);
+    assert!(som.correct(far, SignMode::Nearest).is_err() && som.correct_all(&[far], SignMode::Nearest).is_err());
+    for q in spread_quats(200) {
+        match (som.correct(q, SignMode::Nearest), som.correct_all(&[q], SignMode::Nearest)) {
+            (Ok(a), Ok(b)) => assert_eq!(bits(a), bits(b[0])),
+            (Err(a), Err(b)) => assert_eq!(a, b),
+            (a, b) => panic!("{q:?}: {a:?} against {b:?}"),
+        }
+    }
+}
+
+#[test]
 fn error_zero_norm() {
     let params = SomParams { lattice: Lattice::grid(2, 2), ..SomParams::default() };
     let data = [Quat::IDENTITY, Quat::IDENTITY, Quat::from_xyzw(0.0, 0.0, 0.0, 0.0)];

@@ -45,6 +45,17 @@ fn quats<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Quat
     Ok(quats_from_flat(flat).expect("shape (n, 4)"))
 }
 
+/// One quaternion (a C-contiguous (4,) array, scalar-last) if it is what
+/// the array path would use unchanged: finite, non-zero and within
+/// `unit_tol` of unit length by [`batch::scan`] (`None` otherwise, for the
+/// Python wrapper's full path, which names the problem or normalises).
+fn one_quat(a: &numpy::PyReadonlyArray1<'_, f64>, unit_tol: f64) -> Option<Quat> {
+    let flat = a.as_slice().ok()?;
+    let q = *quats_from_flat(flat).filter(|_| flat.len() == 4)?.first()?;
+    let s = batch::scan(std::slice::from_ref(&q), unit_tol);
+    (s.first_non_finite.is_none() && s.first_zero.is_none() && s.maybe_non_unit == 0).then_some(q)
+}
+
 fn vecs<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Vec3]> {
     if a.shape()[1] != 3 {
         return Err(InvalidQuaternionError::new_err(format!("{name}: expected shape (n, 3), got {:?}", a.shape())));
@@ -499,6 +510,25 @@ impl PySom {
         Ok(idx.into_pyarray(py))
     }
 
+    /// [`Self::winner_indices`] of one quaternion ([`one_quat`]; `None`
+    /// when it needs the full path): a single call's fast path.
+    fn winner_one(&self, q: numpy::PyReadonlyArray1<'_, f64>, strict: bool, unit_tol: f64) -> Option<isize> {
+        one_quat(&q, unit_tol).map(|q| self.inner.winner(q, sign_mode(strict)).index as isize)
+    }
+
+    /// [`Self::correct`] of one quaternion, as [`Self::winner_one`].
+    fn correct_one<'py>(
+        &self,
+        py: Python<'py>,
+        q: numpy::PyReadonlyArray1<'py, f64>,
+        strict: bool,
+        unit_tol: f64,
+    ) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        let Some(q) = one_quat(&q, unit_tol) else { return Ok(None) };
+        let r = self.inner.correct(q, sign_mode(strict)).map_err(to_py)?;
+        Ok(Some(r.to_array().to_vec().into_pyarray(py)))
+    }
+
     /// The paper's correction: each query's winning prototype, normalised.
     fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>, strict: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = quats(&q, "q")?;
@@ -576,6 +606,17 @@ impl Learned {
         let c = &self.inner;
         let r = detach(py, || batch::map_coherent(q, |q| c.hull_distance(*q)));
         Ok(r.into_pyarray(py))
+    }
+
+    /// `is_valid` of one quaternion ([`one_quat`]; `None` when it needs
+    /// the full path): a single call's fast path.
+    fn is_valid_one(&self, q: numpy::PyReadonlyArray1<'_, f64>, unit_tol: f64) -> Option<bool> {
+        one_quat(&q, unit_tol).map(|q| self.inner.is_valid(q))
+    }
+
+    /// `correct` of one quaternion, as [`Self::is_valid_one`].
+    fn correct_one<'py>(&self, py: Python<'py>, q: numpy::PyReadonlyArray1<'py, f64>, unit_tol: f64) -> Option<Bound<'py, PyArray1<f64>>> {
+        one_quat(&q, unit_tol).map(|q| self.inner.correct(q).to_array().to_vec().into_pyarray(py))
     }
 
     // The learned constraint reads a large model per query: its batches

@@ -287,13 +287,30 @@ const TILE_REACH: usize = 2;
 /// by the node balls; the whole constraint's construction takes 36 ms at
 /// 5,000 samples, 0.13 s at 20,000, 0.58 s at 60,000 and 2.5 s at 200,000
 /// on the benchmark machine's 2 cores, where the brute-force lists alone
-/// took 0.37 s at 20,000). The lists take 512 bytes per sample (100 MB
-/// at this bound); larger sets search every query's reach box.
+/// took 0.37 s at 20,000). The lists take 8 bytes per entry, [`list_len`]
+/// entries per sample (100 MB at most); larger sets search every query's reach box.
 const LIST_SAMPLES: usize = 200_000;
 
-/// Entries per sample in [`SampleLists`] (64 against 48: 1-2% faster
-/// corrections on the benchmark's cone; 32: 7% slower).
+/// Entries per sample in [`SampleLists`] for `k <= 16` (64 against 48:
+/// 1-2% faster corrections on the benchmark's cone; 32: 7% slower). Larger
+/// `k` take `4 k` ([`list_len`]).
 const LIST_LEN: usize = 64;
+
+/// Entries per sample of the lists for `k` neighbours and `n` samples:
+/// `max(64, 4 k)`, so that the list of a sample near a query usually
+/// holds the query's `k` nearest (on 3-D data, where the `k`-th neighbour
+/// is `(k / len)^(1/3)` of the list's radius away, 64 entries rarely
+/// proved `k = 32`: on the swing + twist probe, 10 x 10 x 9 nodes, 5,000
+/// samples, `k = 32`, 1.55 box scans per correction fell to 0.58 with 128
+/// entries, and a correction from about 10.8 to 8.2 us, best of 5; 192
+/// entries were no faster, and `k = 16` gained nothing from 128). No more
+/// than `LIST_SAMPLES * LIST_LEN` entries in all (100 MB), never fewer
+/// than 64 each, and at most `n - 1`.
+fn list_len(k: usize, n: usize) -> usize {
+    let want = LIST_LEN.max(4 * k);
+    let cap = (LIST_SAMPLES * LIST_LEN / n.max(1)).max(LIST_LEN);
+    want.min(cap).min(n.saturating_sub(1))
+}
 
 /// [`LearnedConstraint::nearest_by_list`] is tried only for queries within
 /// this fraction of the list's last chord from the list's sample.
@@ -1261,7 +1278,7 @@ impl LearnedConstraint {
     fn sample_lists(&self) -> SampleLists {
         use rayon::prelude::*;
         let n = self.samples.len();
-        let len = LIST_LEN.min(n - 1);
+        let len = list_len(self.params.k, n);
         if n > LIST_SAMPLES || len == 0 || !self.nodes.prune {
             return SampleLists::default();
         }
@@ -3293,6 +3310,7 @@ mod tests {
         let c = LearnedConstraint::new(som, data.clone(), &summary.winners, LearnedParams::default()).unwrap();
         let len = c.lists.len;
         assert_eq!(len, LIST_LEN);
+        assert_eq!(len, list_len(16, data.len()));
         for i in (0..data.len()).step_by(997) {
             let mut all: Vec<(f64, u32)> = (0..data.len()).filter(|&j| j != i).map(|j| (-data[i].dot(data[j]).abs(), j as u32)).collect();
             all.select_nth_unstable_by(len, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -3301,6 +3319,22 @@ mod tests {
             let want: Vec<u32> = want.iter().map(|p| p.1).collect();
             assert_eq!(&c.lists.index[i * len..(i + 1) * len], &want[..], "sample {i}");
         }
+    }
+
+    #[test]
+    fn list_length_follows_k_within_the_memory_bound() {
+        assert_eq!(list_len(16, 5000), 64);
+        assert_eq!(list_len(8, 5000), 64);
+        assert_eq!(list_len(32, 5000), 128);
+        assert_eq!(list_len(64, 5000), 256);
+        assert_eq!(list_len(32, 100), 99);
+        assert_eq!(list_len(32, 1), 0);
+        // At most LIST_SAMPLES * LIST_LEN entries, never under 64 each.
+        assert_eq!(list_len(32, LIST_SAMPLES), 64);
+        assert_eq!(list_len(32, LIST_SAMPLES / 2), 128);
+        let n = LIST_SAMPLES * 2 / 3;
+        assert_eq!(list_len(32, n), LIST_SAMPLES * LIST_LEN / n);
+        assert!(n * list_len(32, n) <= LIST_SAMPLES * LIST_LEN);
     }
 
     #[test]
@@ -3316,12 +3350,16 @@ mod tests {
                 *q = -*q;
             }
         }
-        for (data, lattice) in
-            [(cone.clone(), Lattice::grid(8, 8)), (twist, Lattice::cube(4, 4, 4)), (cone[..100].to_vec(), Lattice::grid(2, 2))]
-        {
-            let c = fitted(LearnedParams::default(), &data, lattice);
+        // (k = 32: lists of 4 k = 128 entries.)
+        for (data, lattice, k) in [
+            (cone.clone(), Lattice::grid(8, 8), 16),
+            (twist.clone(), Lattice::cube(4, 4, 4), 16),
+            (twist, Lattice::cube(4, 4, 4), 32),
+            (cone[..100].to_vec(), Lattice::grid(2, 2), 16),
+        ] {
+            let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, lattice);
             let len = c.lists.len;
-            assert_eq!(len, LIST_LEN);
+            assert_eq!(len, LIST_LEN.max(4 * k).min(data.len() - 1));
             for i in 0..data.len() {
                 let (idx, rad) = (&c.lists.index[i * len..(i + 1) * len], &c.lists.chord[i * len..(i + 1) * len]);
                 // The plain definition: every other sample by (key, index).
@@ -3359,7 +3397,7 @@ mod tests {
             for (t, k) in ks.into_iter().enumerate() {
                 let reach = if lattice.layers == 1 { [1, 1, 1, 3, 4][t] } else { [1, 2, 4, 3, 4][t] };
                 let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
-                assert_eq!(c.lists.len, LIST_LEN);
+                assert_eq!(c.lists.len, LIST_LEN.max(4 * k));
                 let mut portable = c.clone();
                 portable.simd = false;
                 let noise = random_quats(400, 11 + k as u64);

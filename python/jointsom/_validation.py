@@ -73,11 +73,23 @@ def _check_rows(arr: np.ndarray, name: str, width: int, what: str, hint: str, al
 
 def one_quat(q, scalar_first: bool):
     """``q`` itself when it is one scalar-last quaternion as a contiguous
-    float64 array of shape (4,): a single call's fast path, whose binding
-    checks it as :func:`as_quats` would and answers ``None`` (take the full
-    path) unless it is clean. ``None`` for anything else."""
-    if type(q) is np.ndarray and q.shape == (4,) and q.dtype == np.float64 and not scalar_first and q.flags.c_contiguous:
-        return q
+    float64 array of shape (4,), or as such an array when it is a list or
+    tuple of four Python floats or ints: a single call's fast path, whose
+    binding checks it as :func:`as_quats` would and answers ``None`` (take
+    the full path) unless it is clean. ``None`` for anything else."""
+    if scalar_first:
+        return None
+    t = type(q)
+    if t is np.ndarray:
+        if q.shape == (4,) and q.dtype == np.float64 and q.flags.c_contiguous:
+            return q
+    elif (t is list or t is tuple) and len(q) == 4 and all(type(v) is float or type(v) is int for v in q):
+        # (`type(v) is int` leaves out bools; ints too large for a float
+        # take the full path and its error.)
+        try:
+            return np.array(q, dtype=np.float64)
+        except OverflowError:
+            return None
     return None
 
 

@@ -204,18 +204,41 @@ def test_single_call_fast_path_answers_as_the_array_path(fitted, rng):
 
     lc = js.LearnedConstraint(12, 12, random_state=3).fit(js.sample_cone(1500, 90, rng=11))
     qs = np.vstack([Rotation.random(200, random_state=5).as_quat(), js.sample_sphere(200, rng=6)])
+    # (Lists and tuples of four Python floats or ints take it too; the
+    # array path's own single-row answer: `m.winner(q[None])[0]`.)
     for m in (fitted, js.QuaternionSOM(12, 12, sign="strict", random_state=3).fit(js.sample_cone(1500, 90, rng=11))):
         w, c = m.winner(qs), m.correct(qs)
         for i, q in enumerate(qs):
-            got = m.winner(q)
-            assert type(got) is type(m.winner(q.tolist())) and got == w[i]
-            np.testing.assert_array_equal(m.correct(q), c[i])
+            for one in (q, q.tolist(), tuple(q.tolist())):
+                got = m.winner(one)
+                assert type(got) is type(m.winner(q[None])[0]) and got == w[i]
+                cq = m.correct(one)
+                assert type(cq) is np.ndarray and cq.shape == (4,)
+                np.testing.assert_array_equal(cq, c[i])
     v, c = lc.is_valid(qs), lc.correct(qs)
     assert 0 < v.sum() < len(v)
     for i, q in enumerate(qs):
-        got = lc.is_valid(q)
-        assert type(got) is type(lc.is_valid(q.tolist())) and got == v[i]
-        np.testing.assert_array_equal(lc.correct(q), c[i])
+        for one in (q, q.tolist(), tuple(q.tolist())):
+            got = lc.is_valid(one)
+            assert type(got) is type(lc.is_valid(q[None])[0]) and got == v[i]
+            np.testing.assert_array_equal(lc.correct(one), c[i])
+    # Ints are numbers; bools, strings and oversized ints are the array
+    # path's errors; a non-unit list warns once per call and is normalised.
+    assert fitted.winner([0, 0, 0, 1]) == fitted.winner(np.array([0.0, 0.0, 0.0, 1.0]))
+    np.testing.assert_array_equal(lc.correct((0, 0, 0, 1)), lc.correct(np.array([0.0, 0.0, 0.0, 1.0])))
+    for f in (fitted.winner, lc.is_valid, lc.correct):
+        with pytest.raises(js.QuaternionTypeError, match="bool"):
+            f([False, False, False, True])
+        with pytest.raises(js.QuaternionTypeError):
+            f([0.0, 0.0, 0.0, "1"])
+        with pytest.raises(js.InvalidQuaternionError):
+            f([0, 0, 0, 10**400])
+        with pytest.raises(js.InvalidQuaternionError, match="NaN"):
+            f([0.0, float("nan"), 0.0, 1.0])
+        with pytest.raises(js.InvalidQuaternionError, match="zero"):
+            f([0, 0, 0, 0])
+        with pytest.warns(js.NonUnitQuaternionWarning):
+            f([0.0, 0.0, 0.0, 3.0])
     # Rows the fast path hands on: non-unit (normalised, one warning),
     # non-finite (the array path's error), a strided view, scalar-first.
     q = qs[0]

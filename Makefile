@@ -21,6 +21,8 @@ test: test-rust test-python
 test-rust:
 	@if cargo fmt --version >/dev/null 2>&1; then cargo fmt --check || { echo "Rust code is not formatted: run cargo fmt (settings in rustfmt.toml)"; exit 1; }; \
 	else echo "rustfmt is not installed: formatting not checked"; fi
+	@if cargo clippy --version >/dev/null 2>&1; then cargo clippy --release --workspace --all-targets --quiet -- -D warnings || { echo "clippy found the problems above: fix them (or, for a deliberate exception, an #[allow] with a comment saying why)"; exit 1; }; \
+	else echo "clippy is not installed: lints not checked"; fi
 	cargo test -p jointsom-core --release
 
 test-python: $(BUILD)

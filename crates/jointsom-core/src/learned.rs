@@ -324,6 +324,10 @@ const LIST_PROOF: usize = 10;
 /// [`LearnedConstraint::nearest_far`] keys on the stack (14 KiB in all).
 const FAR_MAX: usize = 512;
 
+/// The placeholder index of [`LearnedConstraint::far_seed_avx512`]'s
+/// entries (above every sample index: ties rank real samples first).
+const SEED: u32 = u32::MAX - 1;
+
 /// An angle threshold `theta` as the tests `angle <= theta` need it
 /// without log maps: the angle of `r` (sign-aligned, `w >= 0`) is
 /// `2 atan2(|v|, w)`, so `angle <= theta` is `|v|^2 <= w^2 tan^2(theta/2)`
@@ -2221,9 +2225,13 @@ impl LearnedConstraint {
     /// lane, the two largest `|q.s|`: sixteen distinct candidates, so the
     /// `k`-th largest (`k <= 16`) is at least their smallest, `L`. Only
     /// the candidates with `|q.s| >= L` are then packed and merged (a few
-    /// blocks): the same `k` nearest, in the same order. Falls back to the
-    /// box scan on 3-D lattices (their boxes are large), for `k > 16`, or
-    /// boxes of more than [`FAR_MAX`] samples.
+    /// blocks): the same `k` nearest, in the same order. On 3-D lattices
+    /// (their boxes are large), for `k > 16`, or for boxes of more than
+    /// [`FAR_MAX`] samples (dense data), the box scan instead, seeded by
+    /// [`Self::far_seed_avx512`] for `k <= 32` (the far scan alone, hot,
+    /// alternating in one process: 4.2 -> 3.2 us at 200,000 cone samples on
+    /// 30 x 30, 1.1 -> 0.99 us at 20,000, 2.7 -> 2.2 us on the swing + twist
+    /// probe with `k = 32`; about the same on the CMU arm model).
     fn nearest_far(&self, q: Quat, win: usize) -> Nearest {
         #[cfg(target_arch = "x86_64")]
         if self.simd && self.params.k <= 16 && self.som.lattice().layers == 1 {
@@ -2233,7 +2241,100 @@ impl LearnedConstraint {
                 return out;
             }
         }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && self.params.k <= 32 {
+            let mut out = Nearest::new();
+            // SAFETY: AVX-512F was detected (`simd`).
+            unsafe {
+                self.far_seed_avx512(q, win, &mut out);
+                self.scan_box_avx512(q, win, None, &mut out);
+            }
+            debug_assert!(out.index[..out.len].iter().all(|&j| j != SEED));
+            return out;
+        }
         self.nearest_from(q, win, None)
+    }
+
+    /// Seeds `out` (fresh) for a far query's box scan: `k` placeholder
+    /// entries (index [`SEED`]) at the key of a floor `L` on the `k`-th
+    /// largest `|q.s|` of the candidates, from the winner's immediate
+    /// neighbourhood (nodes within one lattice step, all in the reach box):
+    /// per lane the largest (`k <= 8`), two largest (`k <= 16`) or four
+    /// largest (`k <= 32`) `|q.s|`, with the box scan's key arithmetic, so
+    /// that at least `k` distinct candidates are at or above their smallest.
+    /// The scan then prunes nodes and merges blocks against that key from
+    /// its start (far from the data every candidate is about as far, so
+    /// its own `k`-th key tightens slowly, and most blocks it reads are
+    /// merged), and the placeholders leave: each candidate at the floor
+    /// ranks before them (lower index), and at least `k` are at or below
+    /// it. The same `k` nearest in the same order. `out` is left fresh
+    /// when the neighbourhood holds too few candidates for a floor.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn far_seed_avx512(&self, q: Quat, win: usize, out: &mut Nearest) {
+        use std::arch::x86_64::*;
+        let k = self.params.k.min(K_MAX);
+        if k > 32 || k == 0 {
+            return;
+        }
+        let l = self.som.lattice();
+        let (r0, c0, l0) = l.coords(win);
+        let near = self.params.reach.min(1);
+        let span = |c: usize, n: usize| (c.saturating_sub(near), (c + near).min(n - 1));
+        let (ca, cb) = span(c0, l.cols);
+        let (ra, rb) = span(r0, l.rows);
+        let (la, lb) = span(l0, l.layers);
+        let b = &self.by_node;
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let abs = _mm512_set1_epi64(i64::MAX);
+        let none = _mm512_set1_pd(-1.0);
+        let (mut t1, mut t2, mut t3, mut t4) = (none, none, none, none);
+        for li in la..=lb {
+            for ri in ra..=rb {
+                let base = (li * l.rows + ri) * l.cols;
+                let (o, end) = (b.start[base + ca], b.start[base + cb + 1]);
+                let mut t = o;
+                while t < end {
+                    let lanes: u8 = if end - t >= 8 { 0xFF } else { (1u8 << (end - t)) - 1 };
+                    // SAFETY: masked-off lanes are not read; t + popcount(lanes) <= end.
+                    let (x, y, z, w) = (
+                        _mm512_maskz_loadu_pd(lanes, b.x.as_ptr().add(t)),
+                        _mm512_maskz_loadu_pd(lanes, b.y.as_ptr().add(t)),
+                        _mm512_maskz_loadu_pd(lanes, b.z.as_ptr().add(t)),
+                        _mm512_maskz_loadu_pd(lanes, b.w.as_ptr().add(t)),
+                    );
+                    // The box scan's key arithmetic (`scan_run_reg_avx512`),
+                    // as |q.s| (lanes past the run: -1).
+                    let d = _mm512_add_pd(
+                        _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, x), _mm512_mul_pd(qy, y)), _mm512_mul_pd(qz, z)),
+                        _mm512_mul_pd(qw, w),
+                    );
+                    let a = _mm512_mask_blend_pd(lanes, none, _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(d), abs)));
+                    t4 = _mm512_max_pd(t4, _mm512_min_pd(t3, a));
+                    t3 = _mm512_max_pd(t3, _mm512_min_pd(t2, a));
+                    t2 = _mm512_max_pd(t2, _mm512_min_pd(t1, a));
+                    t1 = _mm512_max_pd(t1, a);
+                    t += 8;
+                }
+            }
+        }
+        let floor = _mm512_reduce_min_pd(if k <= 8 {
+            t1
+        } else if k <= 16 {
+            t2
+        } else {
+            t4
+        });
+        // (-1: a lane saw too few candidates.)
+        if floor >= 0.0 {
+            let key = -floor;
+            out.keys[..k].fill(key);
+            out.index[..k].fill(SEED);
+            out.len = k;
+        }
     }
 
     /// [`Self::nearest_far`] with AVX-512, into `out` (fresh, from
@@ -3484,7 +3585,11 @@ mod tests {
                         let got = c.nearest(q, skip);
                         let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
                         assert_eq!(got, want, "k {k} lattice {lattice:?} query {i} simd {}", c.simd);
-                        // The far-query scan (any query: it is exact).
+                        // The far-query scan (any query: it is exact): the
+                        // stored two-pass scan on small 2-D boxes, the box
+                        // scan seeded with a floor for larger boxes (12 x 12
+                        // holds about 1,000 samples per box) and on the 3-D
+                        // lattices, the plain box scan for k > 32.
                         if skip.is_none() {
                             let got = c.nearest_far(q, c.som.winner(q, SignMode::Nearest).index as usize);
                             let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();

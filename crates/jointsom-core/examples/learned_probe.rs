@@ -9,7 +9,12 @@
 //! neighbours per hull. `-- REPEATS batch`
 //! times 1,000,000 (`JOINTSOM_PROBE_BATCH`) limb directions uniform over
 //! the sphere on all cores, row by row
-//! (`batch::map`) against the Morton-ordered batch (`correct_all`).
+//! (`batch::map`) against the Morton-ordered batch (`correct_all`), on
+//! `JOINTSOM_PROBE_THREADS` threads (default: one per core). `-- REPEATS
+//! split` times the valid and the invalid queries of the query set apart,
+//! each as one Morton-ordered batch (on one thread unless
+//! `JOINTSOM_PROBE_THREADS` says otherwise; `JOINTSOM_PROBE_ONLY=valid` or
+//! `invalid` times one of them).
 //! `JOINTSOM_PROBE_SORT=BITS` with `valid` or `correct`: 200,000 such
 //! directions instead of the built-in set, sorted by the top `BITS` of
 //! their Morton keys (0: unsorted).
@@ -69,6 +74,9 @@ fn main() {
     let n = sphere.len();
     let reps = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(5usize);
     if std::env::args().nth(2).as_deref() == Some("batch") {
+        if let Some(t) = std::env::var("JOINTSOM_PROBE_THREADS").ok().and_then(|v| v.parse().ok()) {
+            jointsom_core::parallel::set_num_threads(t).unwrap();
+        }
         // Shortest arcs to uniform limb directions (normalised Gaussian
         // 3-vectors, Box-Muller on a fixed xorshift stream), as the
         // benchmark's `sample_sphere`.
@@ -91,16 +99,55 @@ fn main() {
                 f();
                 t[k].push(q.len() as f64 / s.elapsed().as_secs_f64() / 1e6);
             };
-            time(0, &|| drop(std::hint::black_box(jointsom_core::batch::map(&q, |r| lc.is_valid(*r)))));
-            time(1, &|| drop(std::hint::black_box(lc.is_valid_all(&q))));
-            time(2, &|| drop(std::hint::black_box(jointsom_core::batch::map(&q, |r| lc.correct(*r)))));
-            time(3, &|| drop(std::hint::black_box(lc.correct_all(&q))));
+            use jointsom_core::parallel::install;
+            time(0, &|| drop(std::hint::black_box(install(|| jointsom_core::batch::map(&q, |r| lc.is_valid(*r))))));
+            time(1, &|| drop(std::hint::black_box(install(|| lc.is_valid_all(&q)))));
+            time(2, &|| drop(std::hint::black_box(install(|| jointsom_core::batch::map(&q, |r| lc.correct(*r))))));
+            time(3, &|| drop(std::hint::black_box(install(|| lc.correct_all(&q)))));
         }
         for (name, v) in
             ["is_valid, row order", "is_valid_all (Morton order)", "correct, row order", "correct_all (Morton order)"].iter().zip(&mut t)
         {
             v.sort_by(f64::total_cmp);
             println!("{name}: max {:.2} median {:.2} M/s", v[v.len() - 1], v[v.len() / 2]);
+        }
+        return;
+    }
+    if std::env::args().nth(2).as_deref() == Some("split") {
+        // Morton-ordered batches (`is_valid_all`, `correct_all`) of the
+        // valid and of the invalid queries of the query set, timed apart,
+        // on JOINTSOM_PROBE_THREADS threads (default 1);
+        // JOINTSOM_PROBE_ONLY=valid|invalid times one of them.
+        jointsom_core::parallel::set_num_threads(std::env::var("JOINTSOM_PROBE_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(1))
+            .unwrap();
+        let (ins, outs): (Vec<Quat>, Vec<Quat>) = sphere.iter().partition(|&&q| lc.is_valid(q));
+        let only = std::env::var("JOINTSOM_PROBE_ONLY").ok();
+        for (name, set) in [("valid", &ins), ("invalid", &outs)] {
+            if only.as_deref().is_some_and(|o| o != name) {
+                continue;
+            }
+            let mut b = (f64::INFINITY, f64::INFINITY);
+            for _ in 0..reps {
+                let t = Instant::now();
+                std::hint::black_box(jointsom_core::parallel::install(|| lc.is_valid_all(set)));
+                b.0 = b.0.min(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                std::hint::black_box(jointsom_core::parallel::install(|| lc.correct_all(set)));
+                b.1 = b.1.min(t.elapsed().as_secs_f64());
+            }
+            let mut e = f64::INFINITY;
+            for _ in 0..reps {
+                let t = Instant::now();
+                std::hint::black_box(jointsom_core::parallel::install(|| jointsom_core::batch::map_coherent(set, |r| r.w)));
+                e = e.min(t.elapsed().as_secs_f64());
+            }
+            println!("  map_coherent of nothing: {:.0} ns per query", e / set.len() as f64 * 1e9);
+            println!(
+                "  {name}: is_valid_all {:.0} ns, correct_all {:.0} ns per query, {} thread(s)",
+                b.0 / set.len() as f64 * 1e9,
+                b.1 / set.len() as f64 * 1e9,
+                jointsom_core::parallel::num_threads()
+            );
         }
         return;
     }

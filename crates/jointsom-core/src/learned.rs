@@ -134,6 +134,11 @@ fn log_factors_plain(s: &[f64], w: &[f64], out: &mut [f64]) {
     }
 }
 
+/// Tangent-hull limits above which the vector-part inside test (within
+/// 1e-12 of the origin) is implied by the tangent test itself (see
+/// `list_proves_valid`), with room for rounding.
+const INSIDE_IMPLIED: f64 = 1e-10;
+
 /// Hull distances below `INSIDE * h` count as inside (flat hulls of 2-D
 /// data leave rounding-level residues).
 const INSIDE: f64 = 1e-3;
@@ -2829,37 +2834,51 @@ impl LearnedConstraint {
         let mut idx = [0u32; LIST_PROOF + 1];
         let mut n = 0;
         // (The nearest of them is the next query's hint.)
-        let mut nearest = (f64::INFINITY, p);
+        let mut nearest = (f64::INFINITY, p, 0);
         for &j in std::iter::once(&p).chain(&self.lists.index[base..base + LIST_PROOF.min(len)]) {
             let d = sign_free_dist2(q, self.samples[j as usize]);
             if d < inside && local(j) && candidate(j) {
+                if d < nearest.0 {
+                    nearest = (d, j, n);
+                }
                 idx[n] = j;
                 n += 1;
-                if d < nearest.0 {
-                    nearest = (d, j);
-                }
             }
         }
         hint.sample = nearest.1;
+        // The test's accept shortcut: a candidate within `lim - SAFE`
+        // bounds the hull distance below that.
+        if n > 0 && self.cuts.accept.admits(q, self.samples[nearest.1 as usize]) {
+            return true;
+        }
         // At least a triangle (a hull of fewer points rarely reaches q).
         if n < 3 {
             return false;
         }
+        // The nearest first: where the hull tests below start.
+        idx.swap(0, nearest.2);
         // (The floor needs no test: each of them is within the locality of
         // q, so the nearest sample is too, the floor `nearest - locality`
         // is below 0 and the test's reject shortcut, at `lim + SAFE +
         // locality`, does not fire.)
-        // Inside their hull (the test's scale-free check on vector parts:
-        // the local hull holds theirs, so its minimum norm is no larger).
-        let mut v = [Vec3::default(); LIST_PROOF + 1];
-        self.vector_parts(q, &idx[..n], &mut v[..n]);
-        if within(&v[..n], 1e-12) {
-            return true;
-        }
-        // Else within the inflated hull (tangents).
+        // Within the inflated hull of their tangents (the local hull holds
+        // theirs, so its minimum norm is no larger). With a margin of
+        // rounding size or none, first (or only) inside their hull: the
+        // test's scale-free check on vector parts (each tangent is its
+        // vector part times at most pi, so a vector-part hull within
+        // 1e-12 of the origin puts the tangent hull within 4e-12: the
+        // tangent test below, stopped at the first point within `lim`,
+        // answers the same whenever `lim` is larger, and it is cheaper).
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
-        if lim <= 0.0 {
-            return false;
+        if lim <= INSIDE_IMPLIED {
+            let mut v = [Vec3::default(); LIST_PROOF + 1];
+            self.vector_parts(q, &idx[..n], &mut v[..n]);
+            if within(&v[..n], 1e-12) {
+                return true;
+            }
+            if lim <= 0.0 {
+                return false;
+            }
         }
         let (mut t, mut norms) = ([Vec3::default(); LIST_PROOF + 1], [0.0f64; LIST_PROOF + 1]);
         self.tangents_norms(q, &idx[..n], &mut t[..n], &mut norms[..n]);

@@ -51,6 +51,14 @@ pub fn within(points: &[Vec3], r: f64) -> bool {
     gjk_core(points, |xx, support| xx.sqrt() <= r || support > r * xx.sqrt()).is_some_and(|(x, ..)| x.norm() <= r)
 }
 
+/// [`within`] and, when the hull comes within `r`, the points that show
+/// it: the simplex carrying the point found (indices into `points`, the
+/// first `m`), whose own hull is then within `r` too. The same answer as
+/// [`within`] (the same computation).
+pub fn within_corral(points: &[Vec3], r: f64) -> Option<([usize; CORRAL], usize)> {
+    gjk_core(points, |xx, support| xx.sqrt() <= r || support > r * xx.sqrt()).and_then(|(x, c, _, m)| (x.norm() <= r).then_some((c, m)))
+}
+
 /// Wolfe's algorithm as first written (the reference the faster [`gjk`]
 /// is checked against).
 pub fn min_norm_wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], usize)> {

@@ -39,7 +39,7 @@
 //! unseen twist, is invalid) and swing-plus-twist data (a 3-D valid set).
 
 use crate::error::{invalid, Error, Result};
-use crate::hull::{min_norm_corral, min_norm_point, within, CORRAL};
+use crate::hull::{min_norm_corral, min_norm_point, within, within_corral, CORRAL};
 use crate::quat::{Quat, Vec3};
 use crate::som::{SignMode, Som};
 
@@ -953,16 +953,19 @@ fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
 }
 
 /// What one query of a batch leaves for the next (see
-/// [`LearnedConstraint::test`]): a sample near it when it was valid.
+/// [`LearnedConstraint::test`]): a sample near it when it was valid, and
+/// the samples whose hull proved it valid, when a list proof did.
 /// Any value gives the same answers; a good one saves the winner search.
 #[derive(Clone, Copy, Debug)]
 struct Hint {
     sample: u32,
+    corral: [u32; CORRAL],
+    corral_len: usize,
 }
 
 impl Default for Hint {
     fn default() -> Self {
-        Hint { sample: u32::MAX }
+        Hint { sample: u32::MAX, corral: [0; CORRAL], corral_len: 0 }
     }
 }
 
@@ -2846,9 +2849,11 @@ impl LearnedConstraint {
             }
         }
         hint.sample = nearest.1;
+        hint.corral_len = 0;
         // The test's accept shortcut: a candidate within `lim - SAFE`
         // bounds the hull distance below that.
         if n > 0 && self.cuts.accept.admits(q, self.samples[nearest.1 as usize]) {
+            (hint.corral[0], hint.corral_len) = (nearest.1, 1);
             return true;
         }
         // At least a triangle (a hull of fewer points rarely reaches q).
@@ -2882,7 +2887,15 @@ impl LearnedConstraint {
         }
         let (mut t, mut norms) = ([Vec3::default(); LIST_PROOF + 1], [0.0f64; LIST_PROOF + 1]);
         self.tangents_norms(q, &idx[..n], &mut t[..n], &mut norms[..n]);
-        within(&t[..n], lim)
+        let Some((c, m)) = within_corral(&t[..n], lim) else {
+            return false;
+        };
+        // (Kept for the next query of a batch: see `test`.)
+        for (h, &i) in hint.corral.iter_mut().zip(&c[..m]) {
+            *h = idx[i];
+        }
+        hint.corral_len = m;
+        true
     }
 
     fn margin_h(&self) -> f64 {
@@ -2911,6 +2924,16 @@ impl LearnedConstraint {
     /// a run of invalid queries does not try it). The answer is the same
     /// whatever the hint.
     fn test(&self, q: Quat, hint: &mut Hint) -> Test {
+        // First the previous query's proving samples alone (a neighbour
+        // in a Morton-ordered batch usually lies in the same triangle of
+        // samples), with the bounds of `corral_alone_proves_valid`
+        // through the hint's sample; the hint stays as it is.
+        if hint.corral_len > 0
+            && (hint.sample as usize) < self.samples.len()
+            && self.corral_alone_proves_valid(q, hint.sample, &hint.corral[..hint.corral_len]) == Some(true)
+        {
+            return Test::Valid;
+        }
         if (hint.sample as usize) < self.samples.len() && self.list_proves_valid(q, None, hint.sample, hint) {
             return Test::Valid;
         }

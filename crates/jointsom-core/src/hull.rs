@@ -572,6 +572,18 @@ mod tests {
                 }
                 let want = d <= r;
                 assert_eq!(within(&pts, r), want, "case {case}: distance {d}, radius {r}");
+                // The corral answers the same, and its own hull is within
+                // r (to rounding) when the answer is yes.
+                let corral = within_corral(&pts, r);
+                assert_eq!(corral.is_some(), want, "case {case}: corral");
+                if let Some((c, m)) = corral {
+                    assert!((1..=4).contains(&m) && c[..m].iter().all(|&i| i < n), "case {case}: corral {c:?} of {m}");
+                    let sub: Vec<Vec3> = c[..m].iter().map(|&i| pts[i]).collect();
+                    // (Four points: the origin inside them, which the
+                    // brute force over faces does not see.)
+                    let got = if m < 4 { brute(&sub) } else { min_norm(&sub).unwrap().norm() };
+                    assert!(got <= r * (1.0 + 1e-9) + 1e-12, "case {case}: corral hull {got} > {r}");
+                }
                 if want {
                     yes += 1;
                 } else {

@@ -17,8 +17,12 @@ map) unless a row says otherwise:
   both cores, against scipy's cKDTree over the prototypes (nearest sign:
   the tree queried with q and -q) and a vectorised NumPy argmin; and on one
   thread, to show the scaling;
-* the learned constraint's ``is_valid`` and ``correct`` (cone model, and a
-  model fitted on CMU LeftArm and queried with RightArm frames);
+* the learned constraint's ``is_valid`` and ``correct`` (cone model:
+  directions uniform over the sphere, half of them far outside, the
+  target's worst case; and, for context, directions within 110 degrees of
+  the 90-degree cone's axis, the near-boundary queries IK and mocap
+  clean-up send; and a model fitted on CMU LeftArm and queried with
+  RightArm frames);
 * one query from Rust (criterion's medians, read from target/criterion)
   and the per-call overhead from Python;
 * growth: training time per presentation against patterns (500 to
@@ -242,6 +246,13 @@ def bench_learned(n_queries, repeats):
     qs = js.sample_sphere(n_queries, rng=1)
     res["cone_is_valid"] = n_queries / med(lambda: lc.is_valid(qs), repeats)
     res["cone_correct"] = n_queries / med(lambda: lc.correct(qs), repeats)
+    # Near the boundary (what IK and mocap clean-up send): limb directions
+    # within 110 degrees of the axis, the model's cone being 90; the
+    # invalid ones are at most 20 degrees out.
+    near = js.sample_cone(n_queries, 110, rng=1)
+    res["near_invalid_pct"] = 100.0 * (1.0 - float(np.mean(lc.is_valid(near))))
+    res["near_is_valid"] = n_queries / med(lambda: lc.is_valid(near), repeats)
+    res["near_correct"] = n_queries / med(lambda: lc.correct(near), repeats)
     bvh = ROOT / ".." / "shared" / "data" / "mocap" / "cmu" / "01_01.bvh"
     if bvh.exists():
         m = js.read_bvh(bvh)
@@ -253,8 +264,8 @@ def bench_learned(n_queries, repeats):
     one = qs[0]
     k = 20_000
     res["lc_single_us"] = med(lambda: [lc.is_valid(one) for _ in range(k)], 3) / k * 1e6
-    print("; ".join(f"{key} {v / 1e6:.3f} M/s" if not key.endswith("_us") else f"{key} {v:.2f} us"
-                    for key, v in res.items()))
+    print("; ".join(f"{key} {v:.2f} us" if key.endswith("_us") else f"{key} {v:.1f}%" if key.endswith("_pct")
+                    else f"{key} {v / 1e6:.3f} M/s" for key, v in res.items()))
     return res
 
 
@@ -384,6 +395,9 @@ def table(tr, qr, lr, sr, g):
             f"{qr[f'{mode}_ours']:,.0f}", qr[f"{mode}_ours_1thread"] / qr[f"{mode}_ours"], "")
     add("learned is_valid/s, cone model (30 x 30)", f"{lr['cone_is_valid']:,.0f}", "", None, ">= 2M/s")
     add("learned correct/s, cone model (half the queries invalid)", f"{lr['cone_correct']:,.0f}", "", None, ">= 2M/s")
+    add(f"learned is_valid/s, cone model, directions within 110 deg ({lr['near_invalid_pct']:.0f}% invalid, "
+        "at most 20 deg out)", f"{lr['near_is_valid']:,.0f}", "", None, "context (near the boundary)")
+    add("learned correct/s, same", f"{lr['near_correct']:,.0f}", "", None, "context (near the boundary)")
     if "motion_is_valid" in lr:
         add("learned is_valid/s, CMU LeftArm model (10 x 10 x 9), RightArm frames", f"{lr['motion_is_valid']:,.0f}", "", None, ">= 2M/s")
         add("learned correct/s, same (nearly all frames invalid)", f"{lr['motion_correct']:,.0f}", "", None, ">= 2M/s")

@@ -285,15 +285,15 @@ impl TileIndex {
             _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_loadu_pd(d.add(o)), lim2)
         };
         let limit = self.tiles.div_ceil(3) as u32 + 1 + u32::from(nearest);
+        // The masks, kept for the visits (0 for a sign not searched).
+        let mut masks = [(0u8, 0u8); MAX_TILES / LANES];
         let mut count = 0;
         let mut o = 0;
         while o < padded {
-            if use_p {
-                count += in_reach(o, sp).count_ones();
-            }
-            if use_n {
-                count += in_reach(o, sn).count_ones();
-            }
+            let mp = if use_p { in_reach(o, sp) } else { 0 };
+            let mn = if use_n { in_reach(o, sn) } else { 0 };
+            count += mp.count_ones() + mn.count_ones();
+            masks[o / LANES] = (mp, mn);
             o += LANES;
         }
         if count > limit {
@@ -301,8 +301,9 @@ impl TileIndex {
         }
         let mut o = 0;
         while o < padded {
-            if use_p {
-                let mut k = in_reach(o, sp);
+            let (mp, mn) = masks[o / LANES];
+            if mp != 0 {
+                let mut k = mp;
                 while k != 0 {
                     let t = o + k.trailing_zeros() as usize;
                     if t != tp {
@@ -311,8 +312,8 @@ impl TileIndex {
                     k &= k - 1;
                 }
             }
-            if use_n {
-                let mut k = in_reach(o, sn);
+            if mn != 0 {
+                let mut k = mn;
                 while k != 0 {
                     let t = o + k.trailing_zeros() as usize;
                     if t != tn {

@@ -961,11 +961,16 @@ struct Hint {
     sample: u32,
     corral: [u32; CORRAL],
     corral_len: usize,
+    /// The `k` nearest (`k <= 16`) of the last far query that `correct`
+    /// searched (see [`LearnedConstraint::nearest_far`]), kept whatever the
+    /// later queries are; `far_len` 0 when there is none.
+    far: [u32; 16],
+    far_len: usize,
 }
 
 impl Default for Hint {
     fn default() -> Self {
-        Hint { sample: u32::MAX, corral: [0; CORRAL], corral_len: 0 }
+        Hint { sample: u32::MAX, corral: [0; CORRAL], corral_len: 0, far: [0; 16], far_len: 0 }
     }
 }
 
@@ -2240,10 +2245,14 @@ impl LearnedConstraint {
     /// alternating in one process: 4.2 -> 3.2 us at 200,000 cone samples on
     /// 30 x 30, 1.1 -> 0.99 us at 20,000, 2.7 -> 2.2 us on the swing + twist
     /// probe with `k = 32`; about the same on the CMU arm model).
-    fn nearest_far(&self, q: Quat, win: usize) -> Nearest {
+    fn nearest_far(&self, q: Quat, win: usize, seed: &[u32]) -> Nearest {
         #[cfg(target_arch = "x86_64")]
         if self.simd && self.params.k <= 16 && self.som.lattice().layers == 1 {
             let mut out = Nearest::new();
+            // SAFETY: AVX-512F was detected (`simd`).
+            if unsafe { self.nearest_far_seeded_avx512(q, win, seed, &mut out) } {
+                return out;
+            }
             // SAFETY: AVX-512F was detected (`simd`).
             if unsafe { self.nearest_far_avx512(q, win, &mut out) } {
                 return out;
@@ -2430,6 +2439,106 @@ impl LearnedConstraint {
                 m += pass.count_ones() as usize;
             }
             t += 8;
+        }
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
+        let (mut lo, mut ilo, mut hi, mut ihi) = (inf, nonei, inf, nonei);
+        let mut t = 0;
+        while t < m {
+            let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
+            // SAFETY: lanes below m - t were written above.
+            let (kv, iv) =
+                unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
+            (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+            t += 8;
+        }
+        store_top16(out, k, lo, ilo, hi, ihi);
+        true
+    }
+
+    /// [`Self::nearest_far_avx512`] from `seed`, any `k` distinct
+    /// candidates of `q` (in practice the `k` nearest of the previous far
+    /// query of a Morton-ordered batch, which are usually `q`'s too): the
+    /// smallest `|q.s|` among them, `L`, bounds the `k`-th largest of all
+    /// candidates from below, so only the nodes whose balls come within
+    /// the chord of `L` (the box scan's node test, `ball_mask_avx512`) can
+    /// hold one of the `k` nearest, and of their samples only those at or
+    /// above `L` are merged (the same keys). About 5 of the box's 40-80
+    /// nodes pass on the benchmark's far cone queries. The same `k` nearest
+    /// in the same order. `false` (nothing done) when `seed` is not `k`
+    /// candidates or the box is too large.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn nearest_far_seeded_avx512(&self, q: Quat, win: usize, seed: &[u32], out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let k = self.params.k.min(K_MAX);
+        let l = self.som.lattice();
+        if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
+            return false;
+        }
+        let (r0, c0, _) = l.coords(win);
+        let wc = (r0 | c0 << 10) as u32;
+        // L, with the keys' arithmetic (below and `nearest_far_avx512`).
+        let mut floor = f64::INFINITY;
+        for &j in seed {
+            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
+                return false;
+            }
+            let s = self.samples[j as usize];
+            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
+        }
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
+        let b = &self.by_node;
+        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
+        if total > FAR_MAX || cb - ca + 1 > 64 {
+            return false;
+        }
+        let qq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
+        let t = mask_radius(qq, -floor);
+        let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
+        let abs = _mm512_set1_epi64(i64::MAX);
+        let sign = _mm512_set1_epi64(i64::MIN);
+        let (floor_v, zero) = (_mm512_set1_pd(floor), _mm512_setzero_pd());
+        let mut keys = std::mem::MaybeUninit::<[f64; FAR_MAX]>::uninit();
+        let mut kidx = std::mem::MaybeUninit::<[u64; FAR_MAX]>::uninit();
+        let (kp, kip) = (keys.as_mut_ptr().cast::<f64>(), kidx.as_mut_ptr().cast::<u64>());
+        let mut m = 0;
+        for r in ra..=rb {
+            let first = r * l.cols + ca;
+            let mut nodes = ball_mask_avx512(&self.nodes, q, qq, first, cb - ca + 1, t);
+            while nodes != 0 {
+                let nd = first + nodes.trailing_zeros() as usize;
+                nodes &= nodes - 1;
+                let (mut o, end) = (b.start[nd], b.start[nd + 1]);
+                while o < end {
+                    let lanes: u8 = if end - o >= 8 { 0xFF } else { (1u8 << (end - o)) - 1 };
+                    // SAFETY: masked-off lanes are not read; o + popcount(lanes) <= end.
+                    let ld = |c: &[f64]| unsafe { _mm512_maskz_loadu_pd(lanes, c.as_ptr().add(o)) };
+                    let d = _mm512_add_pd(
+                        _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(qx, ld(&b.x)), _mm512_mul_pd(qy, ld(&b.y))), _mm512_mul_pd(qz, ld(&b.z))),
+                        _mm512_mul_pd(qw, ld(&b.w)),
+                    );
+                    let a = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(d), abs));
+                    let pass = lanes & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, floor_v) & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, zero);
+                    if pass != 0 {
+                        let key = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(a), sign));
+                        // SAFETY: masked lanes only; m + popcount(pass) <=
+                        // the box's samples <= FAR_MAX (checked above).
+                        unsafe {
+                            let iv = _mm512_cvtepu32_epi64(_mm256_maskz_loadu_epi32(lanes, b.index.as_ptr().add(o).cast()));
+                            _mm512_mask_compressstoreu_pd(kp.add(m).cast(), pass, key);
+                            _mm512_mask_compressstoreu_epi64(kip.add(m).cast(), pass, iv);
+                        }
+                        m += pass.count_ones() as usize;
+                    }
+                    o += 8;
+                }
+            }
         }
         let inf = _mm512_set1_pd(f64::INFINITY);
         let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
@@ -2939,7 +3048,9 @@ impl LearnedConstraint {
         }
         let mut next = Hint::default();
         let t = self.test_searched(q, &mut next);
+        let far = (hint.far, hint.far_len);
         *hint = if matches!(t, Test::Valid) { next } else { Hint::default() };
+        (hint.far, hint.far_len) = far;
         t
     }
 
@@ -3070,7 +3181,9 @@ impl LearnedConstraint {
                 (n, o)
             }
             (_, None) => {
-                let n = self.nearest_far(q, win);
+                let n = self.nearest_far(q, win, &hint.far[..hint.far_len]);
+                hint.far_len = n.len.min(16);
+                hint.far[..hint.far_len].copy_from_slice(&n.index[..hint.far_len]);
                 let o = with_corral(&n);
                 (n, o)
             }
@@ -3602,8 +3715,11 @@ mod tests {
             // far scan keys on the stack: it falls back).
             (Lattice::grid(9, 13), [1, 4, 16, 17, 20], 2),
             (Lattice::grid(4, 4), [1, 3, 16, 16, 30], 4),
+            // A box of about 200 samples: the seeded far scan runs.
+            (Lattice::grid(20, 20), [1, 9, 16, 24, 40], 3),
         ] {
             for k in ks {
+                let (mut seeded, mut prev_far) = (0, Vec::new());
                 let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
                 assert!(c.nodes.prune);
                 let mut queries = random_quats(300, 7 + k as u64);
@@ -3633,12 +3749,40 @@ mod tests {
                         // holds about 1,000 samples per box) and on the 3-D
                         // lattices, the plain box scan for k > 32.
                         if skip.is_none() {
-                            let got = c.nearest_far(q, c.som.winner(q, SignMode::Nearest).index as usize);
-                            let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                            assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {}", c.simd);
+                            let win = c.som.winner(q, SignMode::Nearest).index as usize;
+                            // Seeded (the AVX-512 2-D path for k <= 16)
+                            // by: nothing; the previous query's result
+                            // (often not candidates here: then unseeded);
+                            // the k nearest themselves (the tightest
+                            // floor); the last k candidates (a loose one).
+                            let cand = c.candidates(q);
+                            let own: Vec<u32> = want.iter().rev().map(|p| p.1).collect();
+                            let loose: Vec<u32> = cand[cand.len().saturating_sub(k)..].to_vec();
+                            for seed in [&[][..], &prev_far[..], &own[..], &loose[..]] {
+                                let got = c.nearest_far(q, win, seed);
+                                let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                                assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {} seed {seed:?}", c.simd);
+                            }
+                            #[cfg(target_arch = "x86_64")]
+                            if c.simd {
+                                for seed in [&own, &loose] {
+                                    let mut out = Nearest::new();
+                                    // SAFETY: AVX-512F was detected (`simd`).
+                                    if unsafe { c.nearest_far_seeded_avx512(q, win, seed, &mut out) } {
+                                        seeded += 1;
+                                        let got: Vec<(u64, u32)> = (0..out.len).map(|t| (out.keys[t].to_bits(), out.index[t])).collect();
+                                        assert_eq!(got, want, "seeded far: k {k} lattice {lattice:?} query {i}");
+                                    }
+                                }
+                            }
+                            prev_far = want.iter().map(|p| p.1).collect();
                         }
                     }
                 }
+                // The seeded scan ran wherever it applies (2-D boxes of at
+                // most FAR_MAX samples, k <= 16).
+                let applies = c.simd && k <= 16 && lattice.layers == 1 && lattice.rows * lattice.cols > 16 && reach < 4;
+                assert!(!applies || seeded > 300, "k {k} lattice {lattice:?}: seeded {seeded}");
             }
         }
     }

@@ -2889,25 +2889,79 @@ impl LearnedConstraint {
         }
         let inside = self.nearest_within(y, p);
         let lim = self.margin_h() + crate::constraint::BOUNDARY_TOL - SAFE;
-        for &j in corral {
+        // Samples outside the bound `inside`, to be counted below.
+        let mut counted = 0u8;
+        for (i, &j) in corral.iter().enumerate() {
             let c = self.samples[j as usize];
-            if sign_free_dist2(y, c) >= inside
-                || !self.winner_near(y, self.owner[j as usize] as usize)
-                || self.half_locality.is_some_and(|(cl, _)| y.dot(c).abs() < cl + 1e-9)
+            if !self.winner_near(y, self.owner[j as usize] as usize) || self.half_locality.is_some_and(|(cl, _)| y.dot(c).abs() < cl + 1e-9)
             {
                 return None;
+            }
+            if sign_free_dist2(y, c) >= inside {
+                counted |= 1 << i;
             }
         }
         let (mut t, mut norms) = ([Vec3::default(); CORRAL], [0.0f64; CORRAL]);
         self.tangents_norms(y, corral, &mut t, &mut norms);
         let nn = norms[..corral.len()].iter().copied().fold(f64::INFINITY, f64::min);
         // The hull test as `corral_proves_valid` makes it (the same
-        // tangents and limit); its floor comes from the true nearest, at
-        // most `nn` away, so a floor too high here decides nothing.
+        // tangents and limit; that test fails too when the corral is not
+        // local); its floor comes from the true nearest, at most `nn`
+        // away, so a floor too high here decides nothing.
         if !within(&t[..corral.len()], lim) {
             return Some(false);
         }
-        (nn - self.locality <= lim).then_some(true)
+        if nn - self.locality > lim {
+            return None;
+        }
+        let among = |i: usize, &j: &u32| counted >> i & 1 == 0 || self.among_nearest_counted(y, p, j);
+        corral.iter().enumerate().all(|(i, j)| among(i, j)).then_some(true)
+    }
+
+    /// Whether sample `j` is among `y`'s `k` nearest (of any candidate set
+    /// holding it), shown by counting through sample `p`'s list: a sample
+    /// at least as near `y` as `j` (chord `d_j`) is within `d_p + d_j` of
+    /// `p` (triangle inequality), so it is `p` or in `p`'s list up to that
+    /// chord when the list's last chord is beyond it (chords rounded down;
+    /// every sample off the list at least its last chord away). Those are
+    /// measured from `y`, near-ties counted too, and fewer than `k` of them
+    /// besides `j` prove it. The bound of [`Self::nearest_within`] replaces
+    /// the count by the list's `k`-th chord: cheaper, but at the boundary
+    /// a hull's corral is often 2-8 h from `y`, beyond it.
+    fn among_nearest_counted(&self, y: Quat, p: u32, j: u32) -> bool {
+        let len = self.lists.len;
+        let k = self.params.k;
+        if len == 0 || k == 0 {
+            return false;
+        }
+        let dj = sign_free_dist2(y, self.samples[j as usize]).sqrt();
+        let dp = sign_free_dist2(y, self.samples[p as usize]).sqrt();
+        let base = p as usize * len;
+        let last = f64::from(self.lists.chord[base + len - 1]);
+        if dp + dj >= (last - 1e-9) / (1.0 + 1e-9) {
+            return false;
+        }
+        let reach = (dp + dj) * (1.0 + 1e-9) + 1e-9;
+        // At least as near: |y.s| >= |y.j|, less room for rounding.
+        let key = |s: u32| {
+            let x = self.samples[s as usize];
+            (((y.x * x.x + y.y * x.y) + y.z * x.z) + y.w * x.w).abs()
+        };
+        let kj = key(j) - 1e-12 * (1.0 + y.dot(y));
+        let mut count = usize::from(p != j && key(p) >= kj);
+        for e in base..base + len {
+            if f64::from(self.lists.chord[e]) > reach {
+                break;
+            }
+            let s = self.lists.index[e];
+            if s != j && key(s) >= kj {
+                count += 1;
+                if count >= k {
+                    return false;
+                }
+            }
+        }
+        count < k
     }
 
     /// Whether `q` is valid by the hull of sample `p` (near `q`; in
@@ -3960,18 +4014,21 @@ mod tests {
 
     #[test]
     fn samples_within_the_list_bound_are_among_the_k_nearest() {
-        // The lemma behind `nearest_within`, against the plain k nearest:
+        // The lemmas behind `nearest_within` and `among_nearest_counted`,
+        // against the plain k nearest:
         // for points near the data and any pivot among their neighbours,
         // every candidate inside the bound is one of the k nearest; and
         // the bound admits some (k = 16 and 3).
         let data = cone_data(2000, 1.0);
         for k in [16, 3] {
             let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(14, 14));
-            let mut admitted = 0;
+            let (mut admitted, mut counted, mut beyond) = (0, 0, 0);
             for (i, q) in random_quats(1500, 43).into_iter().enumerate() {
-                // Near the data: a sample moved by up to about 2 h.
+                // Near the data: a sample moved by up to about 2 h (and
+                // some by 4 and 8 h, where the lists' ends matter).
                 let s = c.samples[i * 7 % c.samples.len()];
-                let y = exp_at(s, tangent(s, q).scale(2.0 * c.h * (i % 5) as f64 / 4.0 / tangent(s, q).norm().max(1e-300)));
+                let by = [0.0, 0.5, 1.0, 1.5, 2.0, 4.0, 8.0][i % 7];
+                let y = exp_at(s, tangent(s, q).scale(by * c.h / tangent(s, q).norm().max(1e-300)));
                 let reference: Vec<u32> = nearest_reference(&c, y, None).iter().map(|p| p.1).collect();
                 for &p in reference.iter().take(4) {
                     let within = c.nearest_within(y, p);
@@ -3980,10 +4037,17 @@ mod tests {
                             admitted += 1;
                             assert!(reference.contains(&j), "k {k}: sample {j} within the bound of pivot {p} but not among the nearest");
                         }
+                        // The counted proof, which also reaches past it.
+                        if c.among_nearest_counted(y, p, j) {
+                            counted += 1;
+                            assert!(reference.contains(&j), "k {k}: sample {j} counted through pivot {p} but not among the nearest");
+                            beyond += usize::from(sign_free_dist2(y, c.samples[j as usize]) >= within);
+                        }
                     }
                 }
             }
             assert!(admitted > 1000, "k {k}: {admitted}");
+            assert!(counted > admitted && beyond > 500, "k {k}: counted {counted} ({beyond} beyond the bound), bound {admitted}");
         }
     }
 

@@ -548,6 +548,31 @@ unsafe fn merge_block(
     (lo, ilo, hi, ihi)
 }
 
+/// The `k <= 16` nearest of `m` packed `(key, index)` pairs (in any
+/// order) into `out` (fresh), merged 8 at a time ([`merge_block`]).
+///
+/// # Safety
+/// AVX-512F; `keys` and `index` hold at least `m` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn merge_packed16(keys: *const f64, index: *const u64, m: usize, k: usize, out: &mut Nearest) {
+    use std::arch::x86_64::*;
+    let inf = _mm512_set1_pd(f64::INFINITY);
+    let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
+    let (mut lo, mut ilo, mut hi, mut ihi) = (inf, nonei, inf, nonei);
+    let mut t = 0;
+    while t < m {
+        let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
+        // SAFETY: lanes below m - t hold pairs (caller).
+        let (kv, iv) =
+            unsafe { (_mm512_mask_loadu_pd(inf, lanes, keys.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, index.add(t).cast())) };
+        (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
+        t += 8;
+    }
+    store_top16(out, k, lo, ilo, hi, ihi);
+}
+
 /// The first 16 slots of `out` as two vectors of keys and two of indices.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
@@ -2440,19 +2465,8 @@ impl LearnedConstraint {
             }
             t += 8;
         }
-        let inf = _mm512_set1_pd(f64::INFINITY);
-        let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
-        let (mut lo, mut ilo, mut hi, mut ihi) = (inf, nonei, inf, nonei);
-        let mut t = 0;
-        while t < m {
-            let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
-            // SAFETY: lanes below m - t were written above.
-            let (kv, iv) =
-                unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
-            (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
-            t += 8;
-        }
-        store_top16(out, k, lo, ilo, hi, ihi);
+        // SAFETY: the first m pairs were written above.
+        unsafe { merge_packed16(kp, kip, m, k, out) };
         true
     }
 
@@ -2540,19 +2554,8 @@ impl LearnedConstraint {
                 }
             }
         }
-        let inf = _mm512_set1_pd(f64::INFINITY);
-        let nonei = _mm512_set1_epi64(i64::from(u32::MAX));
-        let (mut lo, mut ilo, mut hi, mut ihi) = (inf, nonei, inf, nonei);
-        let mut t = 0;
-        while t < m {
-            let lanes: u8 = if m - t >= 8 { 0xFF } else { (1u8 << (m - t)) - 1 };
-            // SAFETY: lanes below m - t were written above.
-            let (kv, iv) =
-                unsafe { (_mm512_mask_loadu_pd(inf, lanes, kp.add(t)), _mm512_mask_loadu_epi64(nonei, lanes, kip.add(t).cast())) };
-            (lo, ilo, hi, ihi) = merge_block(lo, ilo, hi, ihi, kv, iv);
-            t += 8;
-        }
-        store_top16(out, k, lo, ilo, hi, ihi);
+        // SAFETY: the first m pairs were written above.
+        unsafe { merge_packed16(kp, kip, m, k, out) };
         true
     }
 

@@ -22,6 +22,7 @@
 //! full screened scan instead.
 
 use crate::kernels::Weights;
+use crate::simd::Level;
 use crate::som::Lattice;
 
 /// Lanes per block of the vectorised loops (tile centres and members are
@@ -142,15 +143,214 @@ impl TileIndex {
     /// gives it, or `None` when the query reaches too many tiles (or is not
     /// finite, or too large): then run the full search.
     pub fn winner(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
+        self.winner_at(Level::best(), q, nearest)
+    }
+
+    /// [`TileIndex::winner`] with the kernels of `level` (the portable
+    /// ones when this CPU lacks it): the same answers at every level.
+    pub fn winner_at(&self, level: Level, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
         if !q.iter().all(|v| v.is_finite() && v.abs() <= 1e150) || self.max_abs > 1e150 {
             return None;
         }
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: AVX-512F was just detected.
-            return unsafe { self.winner_avx512(q, nearest) };
+        match level {
+            // SAFETY: AVX-512F is supported (checked).
+            Level::Avx512 if level.supported() => return unsafe { self.winner_avx512(q, nearest) },
+            // SAFETY: AVX2 and FMA are supported (checked).
+            Level::Avx2 if level.supported() => return unsafe { self.winner_avx2(q, nearest) },
+            _ => {}
         }
         self.winner_portable(q, nearest)
+    }
+
+    /// [`TileIndex::winner_avx512`] on AVX2 (two halves of 4 lanes per
+    /// block of 8): the same operations in the same order, so the same
+    /// tiles, bounds and answers.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn winner_avx2(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
+        use crate::simd::avx2::{bits, reduce_min};
+        use std::arch::x86_64::*;
+        let padded = self.cx.len();
+        if padded > MAX_TILES {
+            return None;
+        }
+        let neg = [-q[0], -q[1], -q[2], -q[3]];
+        let mut bp = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        let mut bn = std::mem::MaybeUninit::<[f64; MAX_TILES]>::uninit();
+        let (sp, sn) = (bp.as_mut_ptr().cast::<f64>(), bn.as_mut_ptr().cast::<f64>());
+        let first = |out: *const f64, mn: f64| {
+            let mut o = 0;
+            while o < padded {
+                // SAFETY: o + 4 <= padded, every slot written before.
+                let k = bits(_mm256_cmp_pd::<_CMP_EQ_OQ>(_mm256_loadu_pd(out.add(o)), _mm256_set1_pd(mn)));
+                if k != 0 {
+                    return (o + k.trailing_zeros() as usize, mn);
+                }
+                o += 4;
+            }
+            (0, mn)
+        };
+        let ((tp, dmin_p), (tn, dmin_n)) = if nearest {
+            let qq = _mm256_set1_pd(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+            let two = _mm256_set1_pd(2.0);
+            let inf = _mm256_set1_pd(f64::INFINITY);
+            let (mut mp, mut mn) = (inf, inf);
+            let mut o = 0;
+            while o < padded {
+                // SAFETY: o + 4 <= padded = every centre column's length.
+                let dot = _mm256_fmadd_pd(
+                    _mm256_loadu_pd(self.cx.as_ptr().add(o)),
+                    _mm256_set1_pd(q[0]),
+                    _mm256_fmadd_pd(
+                        _mm256_loadu_pd(self.cy.as_ptr().add(o)),
+                        _mm256_set1_pd(q[1]),
+                        _mm256_fmadd_pd(
+                            _mm256_loadu_pd(self.cz.as_ptr().add(o)),
+                            _mm256_set1_pd(q[2]),
+                            _mm256_mul_pd(_mm256_loadu_pd(self.cw.as_ptr().add(o)), _mm256_set1_pd(q[3])),
+                        ),
+                    ),
+                );
+                let a = _mm256_add_pd(_mm256_loadu_pd(self.cn.as_ptr().add(o)), qq);
+                let pad = _mm256_cmp_pd::<_CMP_EQ_OQ>(a, inf);
+                let dpv = _mm256_blendv_pd(_mm256_fnmadd_pd(two, dot, a), inf, pad);
+                let dnv = _mm256_blendv_pd(_mm256_fmadd_pd(two, dot, a), inf, pad);
+                _mm256_storeu_pd(sp.add(o), dpv);
+                _mm256_storeu_pd(sn.add(o), dnv);
+                mp = _mm256_min_pd(mp, dpv);
+                mn = _mm256_min_pd(mn, dnv);
+                o += 4;
+            }
+            (first(sp, reduce_min(mp)), first(sn, reduce_min(mn)))
+        } else {
+            let mut m = _mm256_set1_pd(f64::INFINITY);
+            let mut o = 0;
+            while o < padded {
+                // SAFETY: o + 4 <= padded = every centre array's length.
+                let dx = _mm256_sub_pd(_mm256_loadu_pd(self.cx.as_ptr().add(o)), _mm256_set1_pd(q[0]));
+                let dy = _mm256_sub_pd(_mm256_loadu_pd(self.cy.as_ptr().add(o)), _mm256_set1_pd(q[1]));
+                let dz = _mm256_sub_pd(_mm256_loadu_pd(self.cz.as_ptr().add(o)), _mm256_set1_pd(q[2]));
+                let dw = _mm256_sub_pd(_mm256_loadu_pd(self.cw.as_ptr().add(o)), _mm256_set1_pd(q[3]));
+                let d = _mm256_add_pd(
+                    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz)),
+                    _mm256_mul_pd(dw, dw),
+                );
+                _mm256_storeu_pd(sp.add(o), d);
+                m = _mm256_min_pd(m, d);
+                o += 4;
+            }
+            (first(sp, reduce_min(m)), (usize::MAX, f64::INFINITY))
+        };
+        let mut best_p = (usize::MAX, f64::INFINITY);
+        let mut best_n = (usize::MAX, f64::INFINITY);
+        let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
+        let reach_of = |b: f64| (b + MARGIN * m * m).sqrt() * (1.0 + MARGIN);
+        let plus_first = dmin_p <= dmin_n;
+        let out_of_reach = |dmin: f64, b: f64| {
+            let lim = self.r_max + reach_of(b);
+            dmin > lim * lim * (1.0 + MARGIN)
+        };
+        let (mut use_p, mut use_n) = (true, nearest);
+        if plus_first {
+            self.visit_avx2(tp, q, &mut best_p);
+            if nearest {
+                use_n = !out_of_reach(dmin_n, best_p.1);
+                if use_n {
+                    self.visit_avx2(tn, neg, &mut best_n);
+                }
+            }
+        } else {
+            self.visit_avx2(tn, neg, &mut best_n);
+            use_p = !out_of_reach(dmin_p, best_n.1);
+            if use_p {
+                self.visit_avx2(tp, q, &mut best_p);
+            }
+        }
+        let reach_v = _mm256_set1_pd(reach_of(best_p.1.min(best_n.1)));
+        let grow = _mm256_set1_pd(1.0 + MARGIN);
+        let in_reach = |o: usize, d: *const f64| {
+            // SAFETY: o + 8 <= padded; every slot of d written above.
+            let half = |o: usize| {
+                let lim = _mm256_add_pd(_mm256_loadu_pd(self.r.as_ptr().add(o)), reach_v);
+                let lim2 = _mm256_mul_pd(_mm256_mul_pd(lim, lim), grow);
+                bits(_mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_loadu_pd(d.add(o)), lim2))
+            };
+            half(o) | half(o + 4) << 4
+        };
+        let limit = self.tiles.div_ceil(3) as u32 + 1 + u32::from(nearest);
+        let mut masks = [(0u8, 0u8); MAX_TILES / LANES];
+        let mut count = 0;
+        let mut o = 0;
+        while o < padded {
+            let mp = if use_p { in_reach(o, sp) } else { 0 };
+            let mn = if use_n { in_reach(o, sn) } else { 0 };
+            count += mp.count_ones() + mn.count_ones();
+            masks[o / LANES] = (mp, mn);
+            o += LANES;
+        }
+        if count > limit {
+            return None;
+        }
+        let mut o = 0;
+        while o < padded {
+            let (mut mp, mut mn) = masks[o / LANES];
+            while mp != 0 {
+                let t = o + mp.trailing_zeros() as usize;
+                if t != tp {
+                    self.visit_avx2(t, q, &mut best_p);
+                }
+                mp &= mp - 1;
+            }
+            while mn != 0 {
+                let t = o + mn.trailing_zeros() as usize;
+                if t != tn {
+                    self.visit_avx2(t, neg, &mut best_n);
+                }
+                mn &= mn - 1;
+            }
+            o += LANES;
+        }
+        if nearest && best_n.1 < best_p.1 {
+            return Some((best_n.0, best_n.1, true));
+        }
+        (best_p.0 != usize::MAX).then_some((best_p.0, best_p.1, false))
+    }
+
+    /// [`TileIndex::visit_avx512`] on AVX2: each block of 8 members as two
+    /// halves, the same f64 operations lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn visit_avx2(&self, t: usize, q: [f64; 4], best: &mut (usize, f64)) {
+        use crate::simd::avx2::{bits, reduce_min};
+        use std::arch::x86_64::*;
+        let (a, b) = (self.start[t], self.start[t + 1]);
+        let (qx, qy, qz, qw) = (_mm256_set1_pd(q[0]), _mm256_set1_pd(q[1]), _mm256_set1_pd(q[2]), _mm256_set1_pd(q[3]));
+        let dist = |o: usize| {
+            // SAFETY: o + 4 <= b <= the member arrays' length.
+            let dx = _mm256_sub_pd(_mm256_loadu_pd(self.mx.as_ptr().add(o)), qx);
+            let dy = _mm256_sub_pd(_mm256_loadu_pd(self.my.as_ptr().add(o)), qy);
+            let dz = _mm256_sub_pd(_mm256_loadu_pd(self.mz.as_ptr().add(o)), qz);
+            let dw = _mm256_sub_pd(_mm256_loadu_pd(self.mw.as_ptr().add(o)), qw);
+            _mm256_add_pd(
+                _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz)),
+                _mm256_mul_pd(dw, dw),
+            )
+        };
+        let mut o = a;
+        while o < b {
+            let (lo, hi) = (dist(o), dist(o + 4));
+            let mn = reduce_min(_mm256_min_pd(lo, hi));
+            if mn <= best.1 {
+                let v = _mm256_set1_pd(mn);
+                let k = bits(_mm256_cmp_pd::<_CMP_EQ_OQ>(lo, v)) | bits(_mm256_cmp_pd::<_CMP_EQ_OQ>(hi, v)) << 4;
+                let i = *self.mi.get_unchecked(o + k.trailing_zeros() as usize) as usize;
+                if mn < best.1 || i < best.0 {
+                    *best = (i, mn);
+                }
+            }
+            o += LANES;
+        }
     }
 
     #[cfg(target_arch = "x86_64")]

@@ -20,6 +20,7 @@ pub mod learned;
 pub mod parallel;
 pub mod quat;
 pub mod region;
+pub mod simd;
 pub mod som;
 pub mod synthetic;
 

@@ -133,6 +133,41 @@ fn the_tile_index_answers_maps_with_padded_tiles() {
 }
 
 #[test]
+fn every_simd_level_of_the_tile_index_gives_the_same_answers() {
+    use jointsom_core::index::TileIndex;
+    use jointsom_core::kernels::Weights;
+    use jointsom_core::simd::Level;
+    let mut rng = Pcg64Mcg::seed_from_u64(13);
+    // Trained maps: 30 x 30, 50 x 50 (169 tiles, padded) and 3-D.
+    for (lattice, epochs) in [(Lattice::grid(30, 30), 40), (Lattice::grid(50, 50), 60), (Lattice::cube(10, 10, 9), 40)] {
+        let data = spiral_cap(3000, 90f64.to_radians());
+        let p = SomParams { lattice, max_epochs: epochs, ..SomParams::default() };
+        let (som, _) = train(&p, &data, 2, &mut |_| true).unwrap();
+        let w = som.prototypes();
+        let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
+        let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
+        let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
+        let qs = queries(&mut rng, &w);
+        // Each level answers most queries (the others fall back to the
+        // full search), and every answer is the exact winner, bit for bit.
+        for nearest in [false, true] {
+            let mode = if nearest { SignMode::Nearest } else { SignMode::Strict };
+            let want: Vec<_> = qs.iter().map(|&q| som.winner_two_pass(q, mode)).collect();
+            for level in Level::available() {
+                let mut answered = 0;
+                for (q, b) in qs.iter().zip(&want) {
+                    if let Some((i, d, f)) = ix.winner_at(level, q.to_array(), nearest) {
+                        answered += 1;
+                        assert_eq!((i as u32, d.to_bits(), f), (b.index, b.dist2.to_bits(), b.flipped), "{level:?} {nearest}");
+                    }
+                }
+                assert!(answered * 2 > qs.len(), "{level:?} {nearest}: {answered} of {}", qs.len());
+            }
+        }
+    }
+}
+
+#[test]
 fn every_kernel_gives_the_same_winners() {
     let mut rng = Pcg64Mcg::seed_from_u64(6);
     for mut som in maps() {

@@ -41,6 +41,7 @@
 use crate::error::{invalid, Error, Result};
 use crate::hull::{min_norm_corral, min_norm_point, within, within_corral, CORRAL};
 use crate::quat::{Quat, Vec3};
+use crate::simd::Level;
 use crate::som::{SignMode, Som};
 
 /// Rotation vector (axis * angle, radians) of `p* x`, with `x`'s sign taken
@@ -206,9 +207,9 @@ pub struct LearnedConstraint {
     owned: Vec<Vec<u32>>,
     /// Each sample's node.
     owner: Vec<u32>,
-    /// The neighbour scan may use AVX-512 (detected; tests turn it off to
-    /// check the portable path against it).
-    simd: bool,
+    /// The vector kernels the queries use ([`Level::best`]; tests set
+    /// each level this CPU has and compare them).
+    simd: Level,
     /// Per node `o`, a distance below which `o`'s weight proves the winner
     /// within `reach` of `o` (see [`Self::winner_near`]): half the
     /// smallest sign-free distance from `o`'s weight to a node beyond
@@ -1080,10 +1081,7 @@ impl LearnedConstraint {
             samples,
             owned,
             owner: owners.to_vec(),
-            #[cfg(target_arch = "x86_64")]
-            simd: std::arch::is_x86_feature_detected!("avx512f"),
-            #[cfg(not(target_arch = "x86_64"))]
-            simd: false,
+            simd: Level::best(),
             winner_ball: Vec::new(),
             winner_ball1: Vec::new(),
             rivals: Vec::new(),
@@ -1329,7 +1327,7 @@ impl LearnedConstraint {
                 .into_par_iter()
                 .map(|i| {
                     #[cfg(target_arch = "x86_64")]
-                    if self.simd {
+                    if self.simd == Level::Avx512 {
                         // SAFETY: AVX-512F was detected (`simd`).
                         return unsafe { self.list_of_avx512(i, len) };
                     }
@@ -1587,7 +1585,7 @@ impl LearnedConstraint {
         let nb = len.div_ceil(8);
         let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
         #[cfg(target_arch = "x86_64")]
-        if self.simd && k <= 32 {
+        if self.simd == Level::Avx512 && k <= 32 {
             if let Some(a) = allowed.filter(|&a| spans[0] <= a) {
                 // SAFETY: AVX-512F was detected (`simd`).
                 return unsafe {
@@ -1597,6 +1595,13 @@ impl LearnedConstraint {
                         self.list_scan_reg_avx512::<Regs32>(q, qq, d, p, a, out)
                     }
                 };
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx2 {
+            if let Some(a) = allowed.filter(|&a| spans[0] <= a) {
+                // SAFETY: AVX2 and FMA were detected (`simd`).
+                return unsafe { self.list_scan_avx2(q, qq, d, p, a, out) };
             }
         }
         let base = p as usize * len;
@@ -1686,6 +1691,72 @@ impl LearnedConstraint {
             t += 8;
         }
         top.store(out, k);
+        done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
+    }
+
+    /// [`Self::list_scan_reg_avx512`] on AVX2: blocks of 4 (gathered, the
+    /// box scan's key arithmetic), the lanes at or below the running `k`-th
+    /// key offered one by one ([`offer`]); the bound is tested at the start
+    /// of each block, and a block of 8 whose span leaves the candidates
+    /// ends the scan undecided, as there.
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn list_scan_avx2(&self, q: Quat, qq: f64, d: f64, p: u32, allowed: usize, out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let room = 1e-14 * qq.max(1.0);
+        let k = self.params.k.min(K_MAX);
+        let len = self.lists.len;
+        let base = p as usize * len;
+        let idx = &self.lists.index[base..base + len];
+        let rad = &self.lists.chord[base..base + len];
+        let nb = len.div_ceil(8);
+        let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
+        assert!(idx.iter().all(|&j| (j as usize) < self.samples.len()));
+        let sp = self.samples.as_ptr().cast::<f64>();
+        let (qx, qy, qz, qw) = (_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w));
+        let sign = _mm256_set1_pd(-0.0);
+        let beyond = |r: f32, worst: f64| {
+            let lo = f64::from(r) - d;
+            worst.is_finite() && lo > 0.0 && lo * lo > (qq + 1.0 + 2.0 * worst).max(0.0) + 1e3 * room
+        };
+        let (mut done, mut partial) = (false, false);
+        let mut t = 0;
+        while t < len {
+            let worst = out.worst(k);
+            if beyond(rad[t], worst) {
+                done = true;
+                break;
+            }
+            if spans[t / 8] > allowed {
+                // This block of 8 may hold samples that are not candidates.
+                partial = true;
+                break;
+            }
+            let live = (len - t).min(4);
+            // Lanes past the list read sample idx[t] and are not offered.
+            // SAFETY: indices are below the sample count (asserted; rows of 4 f64).
+            let row = |l: usize| _mm256_loadu_pd(sp.add(4 * idx[if l < live { t + l } else { t }] as usize));
+            let (bx, by, bz, bw) = transpose4(row(0), row(1), row(2), row(3));
+            let dd = _mm256_add_pd(
+                _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, bx), _mm256_mul_pd(qy, by)), _mm256_mul_pd(qz, bz)),
+                _mm256_mul_pd(qw, bw),
+            );
+            let key = _mm256_or_pd(dd, sign);
+            let mut m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(key, _mm256_set1_pd(worst))) as u32 & ((1u32 << live) - 1);
+            if m != 0 {
+                let mut ks = [0.0f64; 4];
+                _mm256_storeu_pd(ks.as_mut_ptr(), key);
+                while m != 0 {
+                    let lane = m.trailing_zeros() as usize;
+                    offer(out, k, ks[lane], idx[t + lane], None);
+                    m &= m - 1;
+                }
+            }
+            t += 4;
+        }
         done || !partial && (len + 1 == self.samples.len() || (out.len == k && beyond(rad[len - 1], out.keys[k - 1])))
     }
 
@@ -1894,9 +1965,15 @@ impl LearnedConstraint {
     fn tangents_norms(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], norms: &mut [f64]) {
         // (Gathers cost more than they save below 4 samples.)
         #[cfg(target_arch = "x86_64")]
-        if self.simd && idx.len() >= 4 {
+        if self.simd == Level::Avx512 && idx.len() >= 4 {
             // SAFETY: AVX-512F was detected (`simd`).
             unsafe { self.tangents_avx512(q, idx, buf, norms) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx2 && idx.len() >= 2 {
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            unsafe { self.parts_avx2(q, idx, buf, Some(norms)) };
             return;
         }
         for ((t, n), &j) in buf.iter_mut().zip(norms.iter_mut()).zip(idx) {
@@ -1920,9 +1997,15 @@ impl LearnedConstraint {
     /// inside test, which needs no log maps).
     fn vector_parts(&self, q: Quat, idx: &[u32], buf: &mut [Vec3]) {
         #[cfg(target_arch = "x86_64")]
-        if self.simd && idx.len() >= 4 {
+        if self.simd == Level::Avx512 && idx.len() >= 4 {
             // SAFETY: AVX-512F was detected (`simd`).
             unsafe { self.parts_avx512(q, idx, buf, None) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx2 && idx.len() >= 2 {
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            unsafe { self.parts_avx2(q, idx, buf, None) };
             return;
         }
         let qc = q.conjugate();
@@ -1999,6 +2082,74 @@ impl LearnedConstraint {
         for i in 0..n {
             buf[i] = if s[i] == 0.0 { Vec3::default() } else { Vec3::new(vx[i], vy[i], vz[i]).scale(f[i]) };
             norms[i] = buf[i].norm();
+        }
+    }
+
+    /// [`Self::parts_avx512`] on AVX2, 4 samples at a time (rows loaded and
+    /// transposed; gathers are slow on AVX2 CPUs), the log factors by
+    /// [`atan2_pos_avx2`] in registers: the same operations in the same
+    /// order, no fused multiply-adds, so the same bits.
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn parts_avx2(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], mut norms: Option<&mut [f64]>) {
+        use std::arch::x86_64::*;
+        let n = idx.len();
+        assert!(
+            n <= K_MAX
+                && buf.len() >= n
+                && norms.as_ref().is_none_or(|m| m.len() >= n)
+                && idx.iter().all(|&j| (j as usize) < self.samples.len())
+        );
+        let qc = q.conjugate();
+        let (ax, ay, az, aw) = (_mm256_set1_pd(qc.x), _mm256_set1_pd(qc.y), _mm256_set1_pd(qc.z), _mm256_set1_pd(qc.w));
+        let sp = self.samples.as_ptr().cast::<f64>();
+        let zero = _mm256_setzero_pd();
+        let sign = _mm256_set1_pd(-0.0);
+        let two = _mm256_set1_pd(2.0);
+        let mut t = 0;
+        while t < n {
+            let live = (n - t).min(4);
+            // Lanes past n repeat sample idx[t] and are not stored.
+            let row = |l: usize| _mm256_loadu_pd(sp.add(4 * idx[if l < live { t + l } else { t }] as usize));
+            let (bx, by, bz, bw) = transpose4(row(0), row(1), row(2), row(3));
+            let (add, sub, mul) = (_mm256_add_pd, _mm256_sub_pd, _mm256_mul_pd);
+            // The Hamilton product `qc * b` as `Quat::mul` writes it.
+            let rx = sub(add(add(mul(aw, bx), mul(ax, bw)), mul(ay, bz)), mul(az, by));
+            let ry = add(add(sub(mul(aw, by), mul(ax, bz)), mul(ay, bw)), mul(az, bx));
+            let rz = add(sub(add(mul(aw, bz), mul(ax, by)), mul(ay, bx)), mul(az, bw));
+            let rw = sub(sub(sub(mul(aw, bw), mul(ax, bx)), mul(ay, by)), mul(az, bz));
+            // Sign-aligned (w >= 0): negated where w < 0.
+            let flip = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(rw, zero), sign);
+            let (rx, ry, rz, rw) = (_mm256_xor_pd(rx, flip), _mm256_xor_pd(ry, flip), _mm256_xor_pd(rz, flip), _mm256_xor_pd(rw, flip));
+            let (mut vx, mut vy, mut vz) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+            let mut nv = [0.0f64; 4];
+            if norms.is_some() {
+                let sn = _mm256_sqrt_pd(add(add(mul(rx, rx), mul(ry, ry)), mul(rz, rz)));
+                // `log_factor(s, w)`; the zero vector where s == 0.
+                let f = _mm256_div_pd(mul(two, atan2_pos_avx2(sn, rw)), sn);
+                let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(sn, zero);
+                let (tx, ty, tz) =
+                    (_mm256_and_pd(mul(rx, f), nonzero), _mm256_and_pd(mul(ry, f), nonzero), _mm256_and_pd(mul(rz, f), nonzero));
+                _mm256_storeu_pd(nv.as_mut_ptr(), _mm256_sqrt_pd(add(add(mul(tx, tx), mul(ty, ty)), mul(tz, tz))));
+                _mm256_storeu_pd(vx.as_mut_ptr(), tx);
+                _mm256_storeu_pd(vy.as_mut_ptr(), ty);
+                _mm256_storeu_pd(vz.as_mut_ptr(), tz);
+            } else {
+                _mm256_storeu_pd(vx.as_mut_ptr(), rx);
+                _mm256_storeu_pd(vy.as_mut_ptr(), ry);
+                _mm256_storeu_pd(vz.as_mut_ptr(), rz);
+            }
+            for l in 0..live {
+                buf[t + l] = Vec3::new(vx[l], vy[l], vz[l]);
+            }
+            if let Some(m) = norms.as_deref_mut() {
+                m[t..t + live].copy_from_slice(&nv[..live]);
+            }
+            t += 4;
         }
     }
 
@@ -2111,6 +2262,123 @@ unsafe fn ball_mask_avx512(nb: &NodeBounds, q: Quat, qq: f64, first: usize, coun
     }
 }
 
+/// The lanes below `n` (`n < 4`) as an AVX2 load mask.
+///
+/// # Safety
+/// AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn tail_mask(n: usize) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    let n = n as i64;
+    _mm256_set_epi64x(-i64::from(n > 3), -i64::from(n > 2), -i64::from(n > 1), -i64::from(n > 0))
+}
+
+/// Four rows `(x, y, z, w)` as four columns.
+///
+/// # Safety
+/// AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn transpose4(
+    r0: std::arch::x86_64::__m256d,
+    r1: std::arch::x86_64::__m256d,
+    r2: std::arch::x86_64::__m256d,
+    r3: std::arch::x86_64::__m256d,
+) -> (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d, std::arch::x86_64::__m256d, std::arch::x86_64::__m256d) {
+    use std::arch::x86_64::*;
+    let (t0, t1) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
+    let (t2, t3) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
+    (
+        _mm256_permute2f128_pd::<0x20>(t0, t2),
+        _mm256_permute2f128_pd::<0x20>(t1, t3),
+        _mm256_permute2f128_pd::<0x31>(t0, t2),
+        _mm256_permute2f128_pd::<0x31>(t1, t3),
+    )
+}
+
+/// [`atan2_pos`] on 4 lanes: the same selects, products, sums and
+/// quotients in the same order (no fused operations), so the same bits.
+///
+/// # Safety
+/// AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(clippy::excessive_precision)] // Cephes' published digits, as in atan2_pos
+unsafe fn atan2_pos_avx2(y: std::arch::x86_64::__m256d, x: std::arch::x86_64::__m256d) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    const T3P8: f64 = 2.414_213_562_373_095_048_80;
+    const MOREBITS: f64 = 6.123_233_995_736_766e-17;
+    const P: [f64; 5] = [
+        -8.750_608_600_031_904_122_785e-1,
+        -1.615_753_718_733_365_076_637e1,
+        -7.500_855_792_314_704_667_340e1,
+        -1.228_866_684_490_136_173_410e2,
+        -6.485_021_904_942_025_371_773e1,
+    ];
+    const Q: [f64; 5] = [
+        2.485_846_490_142_306_297_962e1,
+        1.650_270_098_316_988_542_046e2,
+        4.328_810_604_912_902_668_951e2,
+        4.853_903_996_359_136_964_868e2,
+        1.945_506_571_482_613_964_425e2,
+    ];
+    let c = _mm256_set1_pd;
+    let (add, sub, mul) = (_mm256_add_pd, _mm256_sub_pd, _mm256_mul_pd);
+    let big = _mm256_cmp_pd::<_CMP_GT_OQ>(y, mul(c(T3P8), x));
+    let mid = _mm256_cmp_pd::<_CMP_GT_OQ>(y, mul(c(0.66), x));
+    let neg_x = _mm256_xor_pd(x, c(-0.0));
+    let num = _mm256_blendv_pd(_mm256_blendv_pd(y, sub(y, x), mid), neg_x, big);
+    let den = _mm256_blendv_pd(_mm256_blendv_pd(x, add(y, x), mid), y, big);
+    let base = _mm256_blendv_pd(_mm256_blendv_pd(c(0.0), c(std::f64::consts::FRAC_PI_4), mid), c(std::f64::consts::FRAC_PI_2), big);
+    let more = _mm256_blendv_pd(_mm256_blendv_pd(c(0.0), c(0.5 * MOREBITS), mid), c(MOREBITS), big);
+    let t = _mm256_div_pd(num, den);
+    let z = mul(t, t);
+    let p = add(mul(add(mul(add(mul(add(mul(c(P[0]), z), c(P[1])), z), c(P[2])), z), c(P[3])), z), c(P[4]));
+    let q = add(mul(add(mul(add(mul(add(mul(add(z, c(Q[0])), z), c(Q[1])), z), c(Q[2])), z), c(Q[3])), z), c(Q[4]));
+    let r = add(mul(t, _mm256_div_pd(mul(z, p), q)), t);
+    add(base, add(r, more))
+}
+
+/// [`ball_mask_avx512`] on AVX2 (4 balls at a time, the same operations:
+/// fused where that one fuses, so the same bits).
+///
+/// # Safety
+/// AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn ball_mask_avx2(nb: &NodeBounds, q: Quat, qq: f64, first: usize, count: usize, t: f64) -> u64 {
+    use std::arch::x86_64::*;
+    assert!(first + count <= nb.x.len() && count <= 64);
+    let (qx, qy, qz, qw) = (_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w));
+    let (qqv, tv) = (_mm256_set1_pd(qq), _mm256_set1_pd(t));
+    let (grow, abs_room) = (_mm256_set1_pd(1.0 + 1e-12), _mm256_set1_pd(1e-12));
+    let minus2 = _mm256_set1_pd(-2.0);
+    let sign = _mm256_set1_pd(-0.0);
+    let mut m = 0u64;
+    let mut o = 0;
+    while o < count {
+        let full = count - o >= 4;
+        let lanes = if full { _mm256_set1_epi64x(-1) } else { tail_mask(count - o) };
+        // SAFETY: masked-off lanes are not read; first + count <= len.
+        let ld = |c: &[f64]| _mm256_maskload_pd(c.as_ptr().add(first + o), lanes);
+        let dot =
+            _mm256_fmadd_pd(qx, ld(&nb.x), _mm256_fmadd_pd(qy, ld(&nb.y), _mm256_fmadd_pd(qz, ld(&nb.z), _mm256_mul_pd(qw, ld(&nb.w)))));
+        let dot = _mm256_andnot_pd(sign, dot);
+        let d2 = _mm256_fmadd_pd(minus2, dot, _mm256_add_pd(ld(&nb.norm2), qqv));
+        let lim = _mm256_add_pd(ld(&nb.radius), tv);
+        let lim2 = _mm256_fmadd_pd(_mm256_mul_pd(lim, lim), grow, abs_room);
+        let keep = _mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(d2, lim2), _mm256_castsi256_pd(lanes))) as u64;
+        m |= keep << o;
+        o += 4;
+    }
+    m
+}
+
 impl LearnedConstraint {
     /// Offers samples `o..end` (by node) to the running `k` nearest.
     fn scan_run(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
@@ -2217,6 +2485,97 @@ impl LearnedConstraint {
         top.store(out, k);
     }
 
+    /// [`Self::scan_run`] on AVX2, 4 samples at a time (the same products
+    /// and sums, no fused multiply-add); only lanes at or below the current
+    /// `k`-th key are offered.
+    ///
+    /// # Safety
+    /// AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn scan_run_avx2(&self, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>, out: &mut Nearest) {
+        use std::arch::x86_64::*;
+        let b = &self.by_node;
+        let (qx, qy, qz, qw) = (_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w));
+        let sign = _mm256_set1_pd(-0.0);
+        let mut t = o;
+        while t < end {
+            let d = if end - t >= 4 {
+                // SAFETY: t + 4 <= end <= the columns' length.
+                let ld = |c: &[f64]| _mm256_loadu_pd(c.as_ptr().add(t));
+                _mm256_add_pd(
+                    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, ld(&b.x)), _mm256_mul_pd(qy, ld(&b.y))), _mm256_mul_pd(qz, ld(&b.z))),
+                    _mm256_mul_pd(qw, ld(&b.w)),
+                )
+            } else {
+                let lanes = tail_mask(end - t);
+                // SAFETY: masked-off lanes are not read; t + (end - t) <= end.
+                let ld = |c: &[f64]| _mm256_maskload_pd(c.as_ptr().add(t), lanes);
+                _mm256_add_pd(
+                    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, ld(&b.x)), _mm256_mul_pd(qy, ld(&b.y))), _mm256_mul_pd(qz, ld(&b.z))),
+                    _mm256_mul_pd(qw, ld(&b.w)),
+                )
+            };
+            // -|d|: set the sign bit.
+            let key = _mm256_or_pd(d, sign);
+            let live = if end - t >= 4 { 0xF } else { (1u32 << (end - t)) - 1 };
+            let mut m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(key, _mm256_set1_pd(out.worst(k)))) as u32 & live;
+            if m != 0 {
+                let mut ks = [0.0f64; 4];
+                _mm256_storeu_pd(ks.as_mut_ptr(), key);
+                while m != 0 {
+                    let lane = m.trailing_zeros() as usize;
+                    offer(out, k, ks[lane], *b.index.get_unchecked(t + lane), skip);
+                    m &= m - 1;
+                }
+            }
+            t += 4;
+        }
+    }
+
+    /// [`Self::nearest_into`]'s box scan on AVX2: node masks from
+    /// [`ball_mask_avx2`] (recomputed only when the `k`-th key changes)
+    /// and runs from [`Self::scan_run_avx2`].
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn scan_box_avx2(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        let k = self.params.k.min(K_MAX);
+        let qq = q.norm_squared();
+        let prune = self.nodes.prune;
+        let mut cache = (f64::NAN, f64::NAN);
+        self.visit_box(win, out, |out, base, c_lo, c_hi| {
+            let first = base + c_lo;
+            let count = c_hi - c_lo + 1;
+            let all = if count >= 64 { u64::MAX } else { (1u64 << count) - 1 };
+            let mut m = if out.len < k || count > 64 || !prune {
+                all
+            } else {
+                let key = out.keys[k - 1];
+                if key.to_bits() != cache.0.to_bits() {
+                    cache = (key, mask_radius(qq, key));
+                }
+                // SAFETY: AVX2 (this function's); first + count <= nodes.
+                if cache.1.is_finite() {
+                    unsafe { ball_mask_avx2(&self.nodes, q, qq, first, count, cache.1) }
+                } else {
+                    all
+                }
+            };
+            while m != 0 {
+                let a = m.trailing_zeros() as usize;
+                let len = (!(m >> a)).trailing_zeros() as usize;
+                let (o, end) = (self.by_node.start[first + a], self.by_node.start[first + a + len]);
+                // SAFETY: AVX2 (this function's).
+                unsafe { self.scan_run_avx2(q, o, end, k, skip, out) };
+                m = if a + len >= 64 { 0 } else { m & !(((1u64 << len) - 1) << a) };
+            }
+        });
+    }
+
     /// The `k` candidates (samples of the winner's lattice neighbourhood)
     /// with the largest `|q.s|`, ties to the lower sample index, ascending
     /// by `(-|q.s|, index)`.
@@ -2235,9 +2594,15 @@ impl LearnedConstraint {
     fn nearest_into(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
         *out = Nearest::new();
         #[cfg(target_arch = "x86_64")]
-        if self.simd {
+        if self.simd == Level::Avx512 {
             // SAFETY: AVX-512F was detected (`simd`).
             unsafe { self.scan_box_avx512(q, win, skip, out) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx2 {
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            unsafe { self.scan_box_avx2(q, win, skip, out) };
             return;
         }
         let k = self.params.k.min(K_MAX);
@@ -2272,7 +2637,7 @@ impl LearnedConstraint {
     /// probe with `k = 32`; about the same on the CMU arm model).
     fn nearest_far(&self, q: Quat, win: usize, seed: &[u32]) -> Nearest {
         #[cfg(target_arch = "x86_64")]
-        if self.simd && self.params.k <= 16 && self.som.lattice().layers == 1 {
+        if self.simd == Level::Avx512 && self.params.k <= 16 && self.som.lattice().layers == 1 {
             let mut out = Nearest::new();
             // SAFETY: AVX-512F was detected (`simd`).
             if unsafe { self.nearest_far_seeded_avx512(q, win, seed, &mut out) } {
@@ -2284,7 +2649,19 @@ impl LearnedConstraint {
             }
         }
         #[cfg(target_arch = "x86_64")]
-        if self.simd && self.params.k <= 32 {
+        if self.simd == Level::Avx2 && self.params.k <= 16 && self.som.lattice().layers == 1 {
+            let mut out = Nearest::new();
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            if unsafe { self.nearest_far_seeded_avx2(q, win, seed, &mut out) } {
+                return out;
+            }
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            if unsafe { self.nearest_far_avx2(q, win, &mut out) } {
+                return out;
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx512 && self.params.k <= 32 {
             let mut out = Nearest::new();
             // SAFETY: AVX-512F was detected (`simd`).
             unsafe {
@@ -2556,6 +2933,161 @@ impl LearnedConstraint {
         }
         // SAFETY: the first m pairs were written above.
         unsafe { merge_packed16(kp, kip, m, k, out) };
+        true
+    }
+
+    /// `|q.s|` of samples `o..o + 4` (by node; lanes at or past `end` read
+    /// as 0), with the box scan's key arithmetic.
+    ///
+    /// # Safety
+    /// AVX2; `o < end <=` the columns' length.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn abs_dots_avx2(&self, q: [std::arch::x86_64::__m256d; 4], o: usize, end: usize) -> std::arch::x86_64::__m256d {
+        use std::arch::x86_64::*;
+        let b = &self.by_node;
+        let lanes = if end - o >= 4 { _mm256_set1_epi64x(-1) } else { tail_mask(end - o) };
+        // SAFETY: masked-off lanes are not read; o < end <= len.
+        let ld = |c: &[f64]| _mm256_maskload_pd(c.as_ptr().add(o), lanes);
+        let d = _mm256_add_pd(
+            _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(q[0], ld(&b.x)), _mm256_mul_pd(q[1], ld(&b.y))), _mm256_mul_pd(q[2], ld(&b.z))),
+            _mm256_mul_pd(q[3], ld(&b.w)),
+        );
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), d)
+    }
+
+    /// [`Self::nearest_far_seeded_avx512`] on AVX2: the same floor, node
+    /// test and keys; the samples at or above the floor are offered one by
+    /// one ([`offer`]) instead of merged in blocks. The same `k` nearest in
+    /// the same order; `false` (nothing done) where that one declines.
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn nearest_far_seeded_avx2(&self, q: Quat, win: usize, seed: &[u32], out: &mut Nearest) -> bool {
+        use std::arch::x86_64::*;
+        let k = self.params.k.min(K_MAX);
+        let l = self.som.lattice();
+        if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
+            return false;
+        }
+        let (r0, c0, _) = l.coords(win);
+        let wc = (r0 | c0 << 10) as u32;
+        let mut floor = f64::INFINITY;
+        for &j in seed {
+            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
+                return false;
+            }
+            let s = self.samples[j as usize];
+            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
+        }
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
+        let b = &self.by_node;
+        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
+        if total > FAR_MAX || cb - ca + 1 > 64 {
+            return false;
+        }
+        let qq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
+        let t = mask_radius(qq, -floor);
+        let qv = [_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w)];
+        let (floor_v, zero) = (_mm256_set1_pd(floor), _mm256_setzero_pd());
+        for r in ra..=rb {
+            let first = r * l.cols + ca;
+            let mut nodes = ball_mask_avx2(&self.nodes, q, qq, first, cb - ca + 1, t);
+            while nodes != 0 {
+                let nd = first + nodes.trailing_zeros() as usize;
+                nodes &= nodes - 1;
+                let (mut o, end) = (b.start[nd], b.start[nd + 1]);
+                while o < end {
+                    let a = self.abs_dots_avx2(qv, o, end);
+                    let live = if end - o >= 4 { 0xF } else { (1u32 << (end - o)) - 1 };
+                    let ge = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(a, floor_v), _mm256_cmp_pd::<_CMP_GE_OQ>(a, zero));
+                    let mut pass = _mm256_movemask_pd(ge) as u32 & live;
+                    if pass != 0 {
+                        let mut av = [0.0f64; 4];
+                        _mm256_storeu_pd(av.as_mut_ptr(), a);
+                        while pass != 0 {
+                            let lane = pass.trailing_zeros() as usize;
+                            offer(out, k, -av[lane], b.index[o + lane], None);
+                            pass &= pass - 1;
+                        }
+                    }
+                    o += 4;
+                }
+            }
+        }
+        true
+    }
+
+    /// [`Self::nearest_far_avx512`] on AVX2: pass 1 keeps the four largest
+    /// `|q.s|` per lane (sixteen distinct candidates, so their smallest is
+    /// a floor on the `k`-th largest for `k <= 16`), pass 2 offers the
+    /// candidates at or above it ([`offer`]). The same `k` nearest in the same order;
+    /// `false` (`out` untouched) when the box holds more than [`FAR_MAX`]
+    /// slots.
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn nearest_far_avx2(&self, q: Quat, win: usize, out: &mut Nearest) -> bool {
+        use crate::simd::avx2::reduce_min;
+        use std::arch::x86_64::*;
+        let l = self.som.lattice();
+        let (r0, c0, _) = l.coords(win);
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
+        let b = &self.by_node;
+        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
+        if total + 4 * (rb - ra + 1) > FAR_MAX {
+            return false;
+        }
+        let k = self.params.k.min(K_MAX);
+        let qv = [_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w)];
+        let none = _mm256_set1_pd(-1.0);
+        let mut dots = std::mem::MaybeUninit::<[f64; FAR_MAX]>::uninit();
+        let mut idx = std::mem::MaybeUninit::<[u32; FAR_MAX]>::uninit();
+        let (dp, ip) = (dots.as_mut_ptr().cast::<f64>(), idx.as_mut_ptr().cast::<u32>());
+        let (mut t1, mut t2, mut t3, mut t4) = (none, none, none, none);
+        let mut n = 0;
+        for r in ra..=rb {
+            let (o, end) = (b.start[r * l.cols + ca], b.start[r * l.cols + cb + 1]);
+            let mut t = o;
+            while t < end {
+                let live = end - t;
+                let a = self.abs_dots_avx2(qv, t, end);
+                // Lanes past the run: -1.
+                let a = if live >= 4 { a } else { _mm256_blendv_pd(none, a, _mm256_castsi256_pd(tail_mask(live))) };
+                // n + 4 <= FAR_MAX (checked above: each row adds at most
+                // its run and 3 lanes of padding).
+                _mm256_storeu_pd(dp.add(n), a);
+                for lane in 0..4 {
+                    // Padding lanes (|q.s| = -1, never offered) get any index.
+                    *ip.add(n + lane) = if lane < live { b.index[t + lane] } else { u32::MAX };
+                }
+                t4 = _mm256_max_pd(t4, _mm256_min_pd(t3, a));
+                t3 = _mm256_max_pd(t3, _mm256_min_pd(t2, a));
+                t2 = _mm256_max_pd(t2, _mm256_min_pd(t1, a));
+                t1 = _mm256_max_pd(t1, a);
+                n += 4;
+                t += 4;
+            }
+        }
+        // L: the smallest of the sixteen (-1 when a lane saw fewer than
+        // four: then every candidate passes).
+        let floor = reduce_min(t4);
+        for t in 0..n {
+            // SAFETY: slots below n were written in pass 1.
+            let a = *dp.add(t);
+            if a >= floor && a >= 0.0 {
+                offer(out, k, -a, *ip.add(t), None);
+            }
+        }
         true
     }
 
@@ -3367,6 +3899,18 @@ mod tests {
     use crate::constraint::ConeConstraint;
     use crate::som::{train, Lattice, SomParams};
 
+    /// `c` at every vector level this CPU has, lowest (portable) first.
+    fn at_every_level(c: &LearnedConstraint) -> Vec<LearnedConstraint> {
+        Level::available()
+            .into_iter()
+            .map(|l| {
+                let mut v = c.clone();
+                v.simd = l;
+                v
+            })
+            .collect()
+    }
+
     fn cone_data(n: usize, max: f64) -> Vec<Quat> {
         crate::synthetic::spiral_cap(n, max)
     }
@@ -3411,12 +3955,11 @@ mod tests {
         let mut seen = 0;
         for k in [16, 3, 40] {
             let c = fitted(LearnedParams { k, ..LearnedParams::default() }, &data, Lattice::grid(12, 12));
-            let mut portable = c.clone();
-            portable.simd = false;
+            let variants = at_every_level(&c);
             for q in random_quats(300, 17).into_iter().chain(data.iter().step_by(37).copied()) {
                 let near = c.nearest(q, None);
                 let want: Vec<Vec3> = c.local(&near).map(|j| tangent(q, c.samples[j as usize])).collect();
-                for c in [&c, &portable] {
+                for c in &variants {
                     let mut buf = [Vec3::default(); K_MAX];
                     let n = c.tangents_into(q, &near, &mut buf);
                     assert_eq!(n, want.len());
@@ -3424,7 +3967,7 @@ mod tests {
                     let (mut t, mut norms) = ([Vec3::default(); K_MAX], [0.0; K_MAX]);
                     c.tangents_norms(q, &idx, &mut t, &mut norms);
                     for ((a, b), (t, &m)) in buf[..n].iter().zip(&want).zip(t.iter().zip(&norms)) {
-                        assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits), "simd {}", c.simd);
+                        assert_eq!([a.x, a.y, a.z].map(f64::to_bits), [b.x, b.y, b.z].map(f64::to_bits), "simd {:?}", c.simd);
                         assert_eq!([t.x, t.y, t.z, m].map(f64::to_bits), [b.x, b.y, b.z, b.norm()].map(f64::to_bits));
                     }
                     // The inside test's vector parts, as the product gives them.
@@ -3433,7 +3976,7 @@ mod tests {
                     for (v, &j) in parts.iter().zip(&idx) {
                         let r = q.conjugate() * c.samples[j as usize];
                         let want = if r.w < 0.0 { -r.vector() } else { r.vector() };
-                        assert_eq!([v.x, v.y, v.z].map(f64::to_bits), [want.x, want.y, want.z].map(f64::to_bits), "simd {}", c.simd);
+                        assert_eq!([v.x, v.y, v.z].map(f64::to_bits), [want.x, want.y, want.z].map(f64::to_bits), "simd {:?}", c.simd);
                     }
                     seen += n;
                 }
@@ -3711,8 +4254,7 @@ mod tests {
                 let reach = if lattice.layers == 1 { [1, 1, 1, 3, 4][t] } else { [1, 2, 4, 3, 4][t] };
                 let c = fitted(LearnedParams { k, reach, ..LearnedParams::default() }, &data, lattice);
                 assert_eq!(c.lists.len, LIST_LEN.max(4 * k));
-                let mut portable = c.clone();
-                portable.simd = false;
+                let variants = at_every_level(&c);
                 let noise = random_quats(400, 11 + k as u64);
                 for (i, z) in noise.iter().enumerate() {
                     let p = (i * 13 % data.len()) as u32;
@@ -3724,7 +4266,7 @@ mod tests {
                     let win = c.som.winner(q, SignMode::Nearest).index as usize;
                     let want = nearest_reference(&c, q, None);
                     for pivot in [p, (p + 1) % data.len() as u32] {
-                        for c in [&c, &portable] {
+                        for c in &variants {
                             tried += 1;
                             // With the winner, and without it where it is
                             // known to be the pivot's node or a neighbour.
@@ -3737,7 +4279,7 @@ mod tests {
                                     let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
                                     assert_eq!(
                                         got, want,
-                                        "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {} winner {w:?}",
+                                        "k {k} reach {reach} {lattice:?} query {i} pivot {pivot} simd {:?} winner {w:?}",
                                         c.simd
                                     );
                                 }
@@ -3790,16 +4332,15 @@ mod tests {
                     .map(|(q, &f)| Quat::from_xyzw(q.x * f, q.y * f, q.z * f, q.w * f))
                     .collect();
                 queries.extend(scaled);
-                // The vector scan where the CPU has it, and the portable one.
-                let mut portable = c.clone();
-                portable.simd = false;
+                // Every vector level the CPU has, and the portable one.
+                let variants = at_every_level(&c);
                 for (i, &q) in queries.iter().enumerate() {
                     let skip = (i % 3 == 0).then_some((i * 7 % data.len()) as u32);
                     let want = nearest_reference(&c, q, skip);
-                    for c in [&c, &portable] {
+                    for c in &variants {
                         let got = c.nearest(q, skip);
                         let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                        assert_eq!(got, want, "k {k} lattice {lattice:?} query {i} simd {}", c.simd);
+                        assert_eq!(got, want, "k {k} lattice {lattice:?} query {i} simd {:?}", c.simd);
                         // The far-query scan (any query: it is exact): the
                         // stored two-pass scan on small 2-D boxes, the box
                         // scan seeded with a floor for larger boxes (12 x 12
@@ -3818,14 +4359,21 @@ mod tests {
                             for seed in [&[][..], &prev_far[..], &own[..], &loose[..]] {
                                 let got = c.nearest_far(q, win, seed);
                                 let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                                assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {} seed {seed:?}", c.simd);
+                                assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {:?} seed {seed:?}", c.simd);
                             }
                             #[cfg(target_arch = "x86_64")]
-                            if c.simd {
+                            if c.simd != Level::Portable {
                                 for seed in [&own, &loose] {
                                     let mut out = Nearest::new();
-                                    // SAFETY: AVX-512F was detected (`simd`).
-                                    if unsafe { c.nearest_far_seeded_avx512(q, win, seed, &mut out) } {
+                                    // SAFETY: the level was detected (`simd`).
+                                    let ran = unsafe {
+                                        if c.simd == Level::Avx512 {
+                                            c.nearest_far_seeded_avx512(q, win, seed, &mut out)
+                                        } else {
+                                            c.nearest_far_seeded_avx2(q, win, seed, &mut out)
+                                        }
+                                    };
+                                    if ran {
                                         seeded += 1;
                                         let got: Vec<(u64, u32)> = (0..out.len).map(|t| (out.keys[t].to_bits(), out.index[t])).collect();
                                         assert_eq!(got, want, "seeded far: k {k} lattice {lattice:?} query {i}");
@@ -3838,7 +4386,8 @@ mod tests {
                 }
                 // The seeded scan ran wherever it applies (2-D boxes of at
                 // most FAR_MAX samples, k <= 16).
-                let applies = c.simd && k <= 16 && lattice.layers == 1 && lattice.rows * lattice.cols > 16 && reach < 4;
+                let applies =
+                    Level::best() != Level::Portable && k <= 16 && lattice.layers == 1 && lattice.rows * lattice.cols > 16 && reach < 4;
                 assert!(!applies || seeded > 300, "k {k} lattice {lattice:?}: seeded {seeded}");
             }
         }

@@ -78,18 +78,6 @@ pub(crate) mod avx2 {
         _mm_cvtsd_f64(m)
     }
 
-    /// The largest of the 4 lanes (no NaN lanes).
-    ///
-    /// # Safety
-    /// AVX2.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    pub unsafe fn reduce_max(v: __m256d) -> f64 {
-        let m = _mm256_max_pd(v, _mm256_permute2f128_pd::<1>(v, v));
-        let m = _mm_max_pd(_mm256_castpd256_pd128(m), _mm_unpackhi_pd(_mm256_castpd256_pd128(m), _mm256_castpd256_pd128(m)));
-        _mm_cvtsd_f64(m)
-    }
-
     /// Lane bits of a comparison result (bit `i` for lane `i`).
     ///
     /// # Safety

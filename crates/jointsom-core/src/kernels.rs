@@ -281,8 +281,8 @@ pub fn argmin_sq_dist_screened_ties(kernel: Kernel, w: Weights<'_>, s: Option<We
 #[allow(clippy::too_many_arguments)]
 pub fn nudge_box(
     kernel: Kernel,
-    mut w: [&mut [f64]; 4],
-    mut f: [&mut [f32]; 4],
+    w: [&mut [f64]; 4],
+    f: [&mut [f32]; 4],
     norms: &mut [f32],
     x: [f64; 4],
     lr: f64,
@@ -303,22 +303,100 @@ pub fn nudge_box(
         // SAFETY: these kernels exist only where AVX-512F was detected;
         // the box was checked to lie inside every column.
         Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, norms, x, lr, start, stride, rows, len) },
-        _ => {
-            for ((w, f), xc) in w.iter_mut().zip(f.iter_mut()).zip(x) {
-                for r in 0..rows {
-                    let o = start + r * stride;
-                    for (wi, fi) in w[o..o + len].iter_mut().zip(f[o..o + len].iter_mut()) {
-                        *wi += lr * (xc - *wi);
-                        *fi = *wi as f32;
-                    }
-                }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: these kernels exist only where AVX2 was detected.
+        Kernel::Avx2 | Kernel::Avx2F32 => unsafe { nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len) },
+        Kernel::Scalar => nudge_box_plain(w, f, norms, x, lr, start, stride, rows, len),
+    }
+}
+
+/// [`nudge_box`]'s plain loops (checked arguments).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn nudge_box_plain(
+    mut w: [&mut [f64]; 4],
+    mut f: [&mut [f32]; 4],
+    norms: &mut [f32],
+    x: [f64; 4],
+    lr: f64,
+    start: usize,
+    stride: usize,
+    rows: usize,
+    len: usize,
+) {
+    for ((w, f), xc) in w.iter_mut().zip(f.iter_mut()).zip(x) {
+        for r in 0..rows {
+            let o = start + r * stride;
+            for (wi, fi) in w[o..o + len].iter_mut().zip(f[o..o + len].iter_mut()) {
+                *wi += lr * (xc - *wi);
+                *fi = *wi as f32;
             }
-            for r in 0..rows {
-                let o = start + r * stride;
-                for i in o..o + len {
-                    norms[i] = norm32([f[0][i], f[1][i], f[2][i], f[3][i]]);
-                }
+        }
+    }
+    for r in 0..rows {
+        let o = start + r * stride;
+        for i in o..o + len {
+            norms[i] = norm32([f[0][i], f[1][i], f[2][i], f[3][i]]);
+        }
+    }
+}
+
+/// [`nudge_box`] on AVX2: each row in blocks of 4 nodes, the four
+/// columns together, the weights' arithmetic of [`nudge_box_plain`] lane
+/// by lane (the same bits), the f32 copies converted from the new weights
+/// and their squared norm in f32 as [`norm32`] writes it; the last nodes
+/// of a row (fewer than 4) one by one (masked stores are slow on AMD's
+/// AVX2 CPUs).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn nudge_box_avx2(
+    w: [&mut [f64]; 4],
+    f: [&mut [f32]; 4],
+    norms: &mut [f32],
+    x: [f64; 4],
+    lr: f64,
+    start: usize,
+    stride: usize,
+    rows: usize,
+    len: usize,
+) {
+    use std::arch::x86_64::*;
+    let lv = _mm256_set1_pd(lr);
+    let xv = x.map(|c| _mm256_set1_pd(c));
+    let wp = w.map(|c| c.as_mut_ptr());
+    let fp = f.map(|c| c.as_mut_ptr());
+    let np = norms.as_mut_ptr();
+    for r in 0..rows {
+        let (mut o, end) = (start + r * stride, start + r * stride + len);
+        while o + 4 <= end {
+            let mut sq = _mm_setzero_ps();
+            for c in 0..4 {
+                // SAFETY: o + 4 <= end, inside the columns (checked by the
+                // caller).
+                let p = wp[c].add(o);
+                let a = _mm256_loadu_pd(p);
+                let a = _mm256_add_pd(a, _mm256_mul_pd(lv, _mm256_sub_pd(xv[c], a)));
+                _mm256_storeu_pd(p, a);
+                let copy = _mm256_cvtpd_ps(a);
+                _mm_storeu_ps(fp[c].add(o), copy);
+                let cc = _mm_mul_ps(copy, copy);
+                sq = if c == 0 { cc } else { _mm_add_ps(sq, cc) };
             }
+            _mm_storeu_ps(np.add(o), sq);
+            o += 4;
+        }
+        while o < end {
+            let mut copy = [0.0f32; 4];
+            for c in 0..4 {
+                // SAFETY: o < end, inside the columns.
+                let p = wp[c].add(o);
+                *p += lr * (x[c] - *p);
+                copy[c] = *p as f32;
+                *fp[c].add(o) = copy[c];
+            }
+            *np.add(o) = norm32(copy);
+            o += 1;
         }
     }
 }

@@ -840,12 +840,12 @@ trait Running {
     /// Offers samples `o..end` (by node).
     ///
     /// # Safety
-    /// AVX-512F.
+    /// The implementation's instruction set (AVX-512F; AVX2 for [`Avx2Run`]).
     unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>);
     /// At least the final `k`-th key (+inf while fewer are held).
     ///
     /// # Safety
-    /// AVX-512F.
+    /// The implementation's instruction set.
     unsafe fn worst(&self, k: usize) -> f64;
 }
 
@@ -957,6 +957,24 @@ impl<T: RegTop> Running for Packed<T> {
     unsafe fn worst(&self, k: usize) -> f64 {
         use std::arch::x86_64::*;
         _mm_cvtsd_f64(_mm512_castpd512_pd128(self.top.kth(k)))
+    }
+}
+
+/// The running nearest of the AVX2 scans: runs offered lane by lane
+/// ([`LearnedConstraint::scan_run_avx2`]).
+#[cfg(target_arch = "x86_64")]
+struct Avx2Run<'a>(&'a mut Nearest);
+
+#[cfg(target_arch = "x86_64")]
+impl Running for Avx2Run<'_> {
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn run(&mut self, c: &LearnedConstraint, q: Quat, o: usize, end: usize, k: usize, skip: Option<u32>) {
+        c.scan_run_avx2(q, o, end, k, skip, self.0);
+    }
+
+    unsafe fn worst(&self, k: usize) -> f64 {
+        self.0.worst(k)
     }
 }
 
@@ -2543,6 +2561,9 @@ impl LearnedConstraint {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn scan_box_avx2(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        if self.nodes.prune && self.params.reach >= TILE_REACH && self.tiles.layers > 1 {
+            return self.scan_box_tiled_avx2(q, win, skip, out);
+        }
         let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
         let prune = self.nodes.prune;
@@ -2661,6 +2682,17 @@ impl LearnedConstraint {
             }
         }
         #[cfg(target_arch = "x86_64")]
+        if self.simd == Level::Avx2 && self.params.k <= 16 {
+            let mut out = Nearest::new();
+            // SAFETY: AVX2 and FMA were detected (`simd`).
+            unsafe {
+                self.far_seed_avx2(q, win, &mut out);
+                self.scan_box_avx2(q, win, None, &mut out);
+            }
+            debug_assert!(out.index[..out.len].iter().all(|&j| j != SEED));
+            return out;
+        }
+        #[cfg(target_arch = "x86_64")]
         if self.simd == Level::Avx512 && self.params.k <= 32 {
             let mut out = Nearest::new();
             // SAFETY: AVX-512F was detected (`simd`).
@@ -2751,6 +2783,66 @@ impl LearnedConstraint {
         if floor >= 0.0 {
             let key = -floor;
             out.keys[..k].fill(key);
+            out.index[..k].fill(SEED);
+            out.len = k;
+        }
+    }
+
+    /// [`Self::far_seed_avx512`] on AVX2 for `k <= 16`: the four largest
+    /// `|q.s|` per lane (4 lanes, so sixteen distinct candidates), the same
+    /// key arithmetic and placeholders.
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn far_seed_avx2(&self, q: Quat, win: usize, out: &mut Nearest) {
+        use crate::simd::avx2::reduce_min;
+        use std::arch::x86_64::*;
+        let k = self.params.k.min(K_MAX);
+        if k > 16 || k == 0 {
+            return;
+        }
+        let l = self.som.lattice();
+        let (r0, c0, l0) = l.coords(win);
+        let near = self.params.reach.min(1);
+        let span = |c: usize, n: usize| (c.saturating_sub(near), (c + near).min(n - 1));
+        let (ca, cb) = span(c0, l.cols);
+        let (ra, rb) = span(r0, l.rows);
+        let (la, lb) = span(l0, l.layers);
+        let b = &self.by_node;
+        let qv = [_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w)];
+        let none = _mm256_set1_pd(-1.0);
+        let (mut t1, mut t2, mut t3, mut t4) = (none, none, none, none);
+        for li in la..=lb {
+            for ri in ra..=rb {
+                let base = (li * l.rows + ri) * l.cols;
+                let (o, end) = (b.start[base + ca], b.start[base + cb + 1]);
+                let mut t = o;
+                while t < end {
+                    let a = self.abs_dots_avx2(qv, t, end);
+                    // Lanes past the run: -1.
+                    let a = if end - t >= 4 { a } else { _mm256_blendv_pd(none, a, _mm256_castsi256_pd(tail_mask(end - t))) };
+                    t4 = _mm256_max_pd(t4, _mm256_min_pd(t3, a));
+                    t3 = _mm256_max_pd(t3, _mm256_min_pd(t2, a));
+                    t2 = _mm256_max_pd(t2, _mm256_min_pd(t1, a));
+                    t1 = _mm256_max_pd(t1, a);
+                    t += 4;
+                }
+            }
+        }
+        let floor = reduce_min(if k <= 4 {
+            t1
+        } else if k <= 8 {
+            t2
+        } else if k <= 12 {
+            t3
+        } else {
+            t4
+        });
+        // (-1: a lane saw too few candidates.)
+        if floor >= 0.0 {
+            out.keys[..k].fill(-floor);
             out.index[..k].fill(SEED);
             out.len = k;
         }
@@ -3178,6 +3270,39 @@ impl LearnedConstraint {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn scan_box_tiled_with<A: Running>(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut A) {
+        // SAFETY: AVX-512F (this function's).
+        self.scan_box_tiled_by(q, win, skip, out, |nb, q, qq, first, count, t| unsafe { ball_mask_avx512(nb, q, qq, first, count, t) });
+    }
+
+    /// [`Self::scan_box_tiled_avx512`] on AVX2: the same blocks, masks
+    /// ([`ball_mask_avx2`]) and nodes, runs offered by
+    /// [`Self::scan_run_avx2`].
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn scan_box_tiled_avx2(&self, q: Quat, win: usize, skip: Option<u32>, out: &mut Nearest) {
+        let mut run = Avx2Run(out);
+        // SAFETY: AVX2 and FMA (this function's).
+        self.scan_box_tiled_by(q, win, skip, &mut run, |nb, q, qq, first, count, t| unsafe { ball_mask_avx2(nb, q, qq, first, count, t) });
+    }
+
+    /// The tiled box scan with the block masks of `mask` (inlined into
+    /// the callers above, so compiled for their instruction sets).
+    ///
+    /// # Safety
+    /// The instruction set of `A` and of `mask`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn scan_box_tiled_by<A: Running>(
+        &self,
+        q: Quat,
+        win: usize,
+        skip: Option<u32>,
+        out: &mut A,
+        mask: impl Fn(&NodeBounds, Quat, f64, usize, usize, f64) -> u64,
+    ) {
         let k = self.params.k.min(K_MAX);
         let qq = q.norm_squared();
         let l = self.som.lattice();
@@ -3218,7 +3343,7 @@ impl LearnedConstraint {
                 let tr = radius(out);
                 // SAFETY: AVX-512F (this function's); chunk + count <= tiles.
                 let mut m = if tr.is_finite() {
-                    unsafe { ball_mask_avx512(&t.balls, q, qq, chunk, count, tr) }
+                    mask(&t.balls, q, qq, chunk, count, tr)
                 } else if count == 64 {
                     u64::MAX
                 } else {

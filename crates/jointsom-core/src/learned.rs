@@ -1732,8 +1732,6 @@ impl LearnedConstraint {
         let rad = &self.lists.chord[base..base + len];
         let nb = len.div_ceil(8);
         let spans = &self.lists.span[p as usize * nb..(p as usize + 1) * nb];
-        assert!(idx.iter().all(|&j| (j as usize) < self.samples.len()));
-        let sp = self.samples.as_ptr().cast::<f64>();
         let (qx, qy, qz, qw) = (_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w));
         let sign = _mm256_set1_pd(-0.0);
         let beyond = |r: f32, worst: f64| {
@@ -1755,8 +1753,7 @@ impl LearnedConstraint {
             }
             let live = (len - t).min(4);
             // Lanes past the list read sample idx[t] and are not offered.
-            // SAFETY: indices are below the sample count (asserted; rows of 4 f64).
-            let row = |l: usize| _mm256_loadu_pd(sp.add(4 * idx[if l < live { t + l } else { t }] as usize));
+            let row = |l: usize| load_quat(&self.samples[idx[if l < live { t + l } else { t }] as usize]);
             let (bx, by, bz, bw) = transpose4(row(0), row(1), row(2), row(3));
             let dd = _mm256_add_pd(
                 _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, bx), _mm256_mul_pd(qy, by)), _mm256_mul_pd(qz, bz)),
@@ -2116,15 +2113,9 @@ impl LearnedConstraint {
     unsafe fn parts_avx2(&self, q: Quat, idx: &[u32], buf: &mut [Vec3], mut norms: Option<&mut [f64]>) {
         use std::arch::x86_64::*;
         let n = idx.len();
-        assert!(
-            n <= K_MAX
-                && buf.len() >= n
-                && norms.as_ref().is_none_or(|m| m.len() >= n)
-                && idx.iter().all(|&j| (j as usize) < self.samples.len())
-        );
+        assert!(n <= K_MAX && buf.len() >= n && norms.as_ref().is_none_or(|m| m.len() >= n));
         let qc = q.conjugate();
         let (ax, ay, az, aw) = (_mm256_set1_pd(qc.x), _mm256_set1_pd(qc.y), _mm256_set1_pd(qc.z), _mm256_set1_pd(qc.w));
-        let sp = self.samples.as_ptr().cast::<f64>();
         let zero = _mm256_setzero_pd();
         let sign = _mm256_set1_pd(-0.0);
         let two = _mm256_set1_pd(2.0);
@@ -2132,7 +2123,7 @@ impl LearnedConstraint {
         while t < n {
             let live = (n - t).min(4);
             // Lanes past n repeat sample idx[t] and are not stored.
-            let row = |l: usize| _mm256_loadu_pd(sp.add(4 * idx[if l < live { t + l } else { t }] as usize));
+            let row = |l: usize| load_quat(&self.samples[idx[if l < live { t + l } else { t }] as usize]);
             let (bx, by, bz, bw) = transpose4(row(0), row(1), row(2), row(3));
             let (add, sub, mul) = (_mm256_add_pd, _mm256_sub_pd, _mm256_mul_pd);
             // The Hamilton product `qc * b` as `Quat::mul` writes it.
@@ -2291,6 +2282,18 @@ unsafe fn tail_mask(n: usize) -> std::arch::x86_64::__m256i {
     use std::arch::x86_64::*;
     let n = n as i64;
     _mm256_set_epi64x(-i64::from(n > 3), -i64::from(n > 2), -i64::from(n > 1), -i64::from(n > 0))
+}
+
+/// A quaternion's `(x, y, z, w)` in one vector.
+///
+/// # Safety
+/// AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn load_quat(q: &Quat) -> std::arch::x86_64::__m256d {
+    // SAFETY: `Quat` is `repr(C)`, four f64 in the order x, y, z, w.
+    std::arch::x86_64::_mm256_loadu_pd((q as *const Quat).cast::<f64>())
 }
 
 /// Four rows `(x, y, z, w)` as four columns.

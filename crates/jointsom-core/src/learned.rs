@@ -1349,6 +1349,11 @@ impl LearnedConstraint {
                         // SAFETY: AVX-512F was detected (`simd`).
                         return unsafe { self.list_of_avx512(i, len) };
                     }
+                    #[cfg(target_arch = "x86_64")]
+                    if self.simd == Level::Avx2 {
+                        // SAFETY: AVX2 and FMA were detected (`simd`).
+                        return unsafe { self.list_of_avx2(i, len) };
+                    }
                     self.list_of_plain(i, len)
                 })
                 .collect()
@@ -1531,6 +1536,44 @@ impl LearnedConstraint {
                     let mut kb = [0.0f64; 8];
                     if hit != 0 {
                         _mm512_storeu_pd(kb.as_mut_ptr(), key);
+                    }
+                    (kb, hit)
+                }
+            },
+        )
+    }
+
+    /// [`Self::list_of`] with AVX2 keys (blocks of 8 as two halves; the
+    /// same keys: no fused operations).
+    ///
+    /// # Safety
+    /// AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn list_of_avx2(&self, i: usize, len: usize) -> (Vec<u32>, Vec<f32>) {
+        use std::arch::x86_64::*;
+        let p = self.samples[i];
+        let pv = [_mm256_set1_pd(p.x), _mm256_set1_pd(p.y), _mm256_set1_pd(p.z), _mm256_set1_pd(p.w)];
+        let sign = _mm256_set1_pd(-0.0);
+        self.list_of(
+            i,
+            len,
+            #[inline(always)]
+            |o, end, thr| {
+                // SAFETY: AVX2 (this function's); lanes past `end` are not read.
+                unsafe {
+                    let t = _mm256_set1_pd(thr);
+                    let mut kb = [0.0f64; 8];
+                    let mut hit = 0u8;
+                    for h in 0..2 {
+                        let a = o + 4 * h;
+                        if a >= end {
+                            break;
+                        }
+                        let key = _mm256_or_pd(self.abs_dots_avx2(pv, a, end), sign);
+                        let live = (end - a).min(4);
+                        hit |= ((_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(key, t)) as u8) & ((1u8 << live) - 1)) << (4 * h);
+                        _mm256_storeu_pd(kb.as_mut_ptr().add(4 * h), key);
                     }
                     (kb, hit)
                 }

@@ -1273,7 +1273,108 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
             }
         }
     }
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx2F32 && is_x86_feature_detected!("fma") {
+        let n = w.x.len();
+        assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
+        assert!(
+            s.x.len() == n && s.y.len() == n && s.z.len() == n && s.w.len() == n && norms.0.len() == n,
+            "f32 weight arrays or norms differ in length from the f64 ones"
+        );
+        let body = n - n % 8;
+        if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (8..=SCRATCH_KEYS).contains(&body)) {
+            // SAFETY: `Kernel::Avx2F32` exists only where AVX2 was detected,
+            // FMA was just detected; lengths checked above; the keys fit
+            // the scratch.
+            if let Some(r) = unsafe { avx2_ties_dot(&w, &s, norms.0, q, t) } {
+                return r;
+            }
+        }
+    }
     argmin_sq_dist_screened_ties(kernel, w, Some(s), q)
+}
+
+/// [`avx512_ties_dot`] on AVX2 (8 lanes of f32 keys, the same fused
+/// multiply-adds, so the same error bound); the candidates' exact f64
+/// distances in index order, then the tail (`n % 8` nodes) exactly.
+///
+/// # Safety
+/// AVX2 and FMA; every array has length `n` with `8 <= n - n % 8 <=
+/// SCRATCH_KEYS`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn avx2_ties_dot(w: &Weights<'_>, s: &Weights32<'_>, norms: &[f32], q: [f64; 4], slack: f64) -> Option<(usize, f64)> {
+    use std::arch::x86_64::*;
+    let n = w.x.len();
+    let body = n - n % 8;
+    debug_assert!((8..=SCRATCH_KEYS).contains(&body));
+    let m2q = q.map(|c| _mm256_set1_ps(-2.0 * c as f32));
+    let mut scratch = MaybeUninit::<KeyScratch>::uninit();
+    let sp = scratch.as_mut_ptr().cast::<f32>();
+    let key = |o: usize| {
+        // SAFETY: callers keep o + 8 <= body <= n, every array's length;
+        // the scratch holds SCRATCH_KEYS >= body keys.
+        let k = _mm256_fmadd_ps(
+            _mm256_loadu_ps(s.w.as_ptr().add(o)),
+            m2q[3],
+            _mm256_fmadd_ps(
+                _mm256_loadu_ps(s.z.as_ptr().add(o)),
+                m2q[2],
+                _mm256_fmadd_ps(
+                    _mm256_loadu_ps(s.y.as_ptr().add(o)),
+                    m2q[1],
+                    _mm256_fmadd_ps(_mm256_loadu_ps(s.x.as_ptr().add(o)), m2q[0], _mm256_loadu_ps(norms.as_ptr().add(o))),
+                ),
+            ),
+        );
+        _mm256_store_ps(sp.add(o), k);
+        k
+    };
+    // NaN keys (padding) never lower a minimum (min_ps gives its second
+    // operand); four running minima for throughput.
+    let mut m = [_mm256_set1_ps(f32::INFINITY); 4];
+    let mut o = 0;
+    while o + 32 <= body {
+        for (j, mj) in m.iter_mut().enumerate() {
+            *mj = _mm256_min_ps(key(o + 8 * j), *mj);
+        }
+        o += 32;
+    }
+    while o < body {
+        m[0] = _mm256_min_ps(key(o), m[0]);
+        o += 8;
+    }
+    let m1 = _mm256_min_ps(_mm256_min_ps(m[0], m[1]), _mm256_min_ps(m[2], m[3]));
+    let m1 = _mm_min_ps(_mm256_castps256_ps128(m1), _mm256_extractf128_ps::<1>(m1));
+    let m1 = _mm_min_ps(m1, _mm_movehl_ps(m1, m1));
+    let k_min = _mm_cvtss_f32(_mm_min_ss(m1, _mm_shuffle_ps::<1>(m1, m1)));
+    if !k_min.is_finite() {
+        return None;
+    }
+    // Candidates: key <= k_min + T, the sum in f64 rounded up to f32.
+    let t = k_min as f64 + slack;
+    let mut t32 = t as f32;
+    if (t32 as f64) < t {
+        t32 = t32.next_up();
+    }
+    let tv = _mm256_set1_ps(t32);
+    let mut best = (0usize, f64::INFINITY);
+    let mut o = 0;
+    while o < body {
+        // SAFETY: keys 0..body were stored above (aligned: the scratch is
+        // 64-byte aligned, o a multiple of 8).
+        let mut c = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_load_ps(sp.add(o)), tv)) as u32;
+        while c != 0 {
+            let i = o + c.trailing_zeros() as usize;
+            let e = exact_at(w, q, i);
+            if e < best.1 {
+                best = (i, e);
+            }
+            c &= c - 1;
+        }
+        o += 8;
+    }
+    Some(scalar(*w, q, body, best))
 }
 
 /// The body of [`argmin_sq_dist_ties_dot`]; `None` when no key is finite.

@@ -304,9 +304,12 @@ pub fn nudge_box(
         // the box was checked to lie inside every column.
         Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, norms, x, lr, start, stride, rows, len) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: these kernels exist only where AVX2 was detected.
-        Kernel::Avx2 | Kernel::Avx2F32 => unsafe { nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len) },
-        Kernel::Scalar => nudge_box_plain(w, f, norms, x, lr, start, stride, rows, len),
+        // SAFETY: AVX2 is checked here (cached), not only when the kernel
+        // was chosen: `Kernel` values can be built by any caller.
+        Kernel::Avx2 | Kernel::Avx2F32 if is_x86_feature_detected!("avx2") => unsafe {
+            nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len)
+        },
+        _ => nudge_box_plain(w, f, norms, x, lr, start, stride, rows, len),
     }
 }
 
@@ -1274,7 +1277,7 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if kernel == Kernel::Avx2F32 && is_x86_feature_detected!("fma") {
+    if kernel == Kernel::Avx2F32 && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
         let n = w.x.len();
         assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
         assert!(
@@ -1283,9 +1286,8 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
         );
         let body = n - n % 8;
         if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (8..=SCRATCH_KEYS).contains(&body)) {
-            // SAFETY: `Kernel::Avx2F32` exists only where AVX2 was detected,
-            // FMA was just detected; lengths checked above; the keys fit
-            // the scratch.
+            // SAFETY: AVX2 and FMA were just detected; lengths checked
+            // above; the keys fit the scratch.
             if let Some(r) = unsafe { avx2_ties_dot(&w, &s, norms.0, q, t) } {
                 return r;
             }

@@ -3355,7 +3355,7 @@ impl LearnedConstraint {
         let (r0, c0, l0) = l.coords(win);
         let reach = self.params.reach;
         let span = |c: usize, r: usize, n: usize| (c.saturating_sub(r), (c + r).min(n - 1));
-        // SAFETY: AVX-512F (this function's).
+        // SAFETY: the caller's instruction set (`A`'s).
         let scan = |out: &mut A, o: usize, end: usize| unsafe { out.run(self, q, o, end, k, skip) };
         let (ia, ib) = span(c0, 1, l.cols);
         let (ra, rb) = span(r0, 1, l.rows);
@@ -3372,7 +3372,7 @@ impl LearnedConstraint {
         let (bla, blb) = span(l0, reach, l.layers);
         let mut cache = (f64::NAN, f64::INFINITY);
         let mut radius = |out: &A| {
-            // SAFETY: AVX-512F (this function's).
+            // SAFETY: the caller's instruction set (`A`'s).
             let key = unsafe { out.worst(k) };
             if key.to_bits() != cache.0.to_bits() {
                 cache = (key, mask_radius(qq, key));
@@ -3387,7 +3387,7 @@ impl LearnedConstraint {
             while chunk <= last {
                 let count = (last + 1 - chunk).min(64);
                 let tr = radius(out);
-                // SAFETY: AVX-512F (this function's); chunk + count <= tiles.
+                // SAFETY: the caller's instruction set (`A`'s and `mask`'s); chunk + count <= tiles.
                 let mut m = if tr.is_finite() {
                     mask(&t.balls, q, qq, chunk, count, tr)
                 } else if count == 64 {
@@ -4108,7 +4108,7 @@ mod tests {
             }
         }
         pairs.extend([(0.0, 1.0), (1.0, 0.0), (3.0, 0.0), (0.0, 2.0), (1e-320, 1.0), (1.0, 1e-320)]);
-        for (y, x) in pairs {
+        for &(y, x) in &pairs {
             let (got, want) = (atan2_pos(y, x), y.atan2(x));
             let ulps = (got - want).abs() / (want.abs() * f64::EPSILON).max(f64::MIN_POSITIVE);
             worst = worst.max(ulps);
@@ -4116,6 +4116,26 @@ mod tests {
         }
         // (Measured: 1.0 ulp at worst.)
         assert!(worst > 0.0);
+        // The AVX2 version, lane by lane, bit for bit (the pairs also with
+        // x != 1, four lanes of different pairs at once).
+        #[cfg(target_arch = "x86_64")]
+        if Level::Avx2.supported() {
+            use std::arch::x86_64::*;
+            let scaled: Vec<(f64, f64)> = pairs.iter().map(|&(y, x)| (y * 0.37, x * 0.37 + 0.25)).collect();
+            for chunk in pairs.chunks(4).chain(scaled.chunks(4)) {
+                let mut ys = [1.0f64; 4];
+                let mut xs = [1.0f64; 4];
+                for (l, &(y, x)) in chunk.iter().enumerate() {
+                    (ys[l], xs[l]) = (y, x);
+                }
+                let mut got = [0.0f64; 4];
+                // SAFETY: AVX2 was detected just above.
+                unsafe { _mm256_storeu_pd(got.as_mut_ptr(), atan2_pos_avx2(_mm256_loadu_pd(ys.as_ptr()), _mm256_loadu_pd(xs.as_ptr()))) };
+                for l in 0..4 {
+                    assert_eq!(got[l].to_bits(), atan2_pos(ys[l], xs[l]).to_bits(), "lane {l}: atan2_pos_avx2({:e}, {:e})", ys[l], xs[l]);
+                }
+            }
+        }
     }
 
     #[test]

@@ -978,6 +978,15 @@ impl Running for Avx2Run<'_> {
     }
 }
 
+/// See [`LearnedConstraint::far_seed_floor`].
+struct FarSeed {
+    floor: f64,
+    qq: f64,
+    t: f64,
+    rows: (usize, usize),
+    cols: (usize, usize),
+}
+
 /// Inserts `(key, j)` into the ascending `k` nearest if it beats the last.
 #[inline(always)]
 fn offer(out: &mut Nearest, k: usize, key: f64, j: u32, skip: Option<u32>) {
@@ -2894,6 +2903,39 @@ impl LearnedConstraint {
         }
     }
 
+    /// What the seeded far scans share: `None` unless `seed` is `k <= 16`
+    /// candidates of `q` on a 2-D lattice whose reach box holds at most
+    /// [`FAR_MAX`] samples in at most 64 columns; else the floor `L` (the
+    /// smallest `|q.s|` of the seed, with the keys' arithmetic), `|q|^2`,
+    /// the node-mask chord of `L` and the box's rows and columns.
+    fn far_seed_floor(&self, q: Quat, win: usize, seed: &[u32]) -> Option<FarSeed> {
+        let k = self.params.k.min(K_MAX);
+        let l = self.som.lattice();
+        if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
+            return None;
+        }
+        let (r0, c0, _) = l.coords(win);
+        let wc = (r0 | c0 << 10) as u32;
+        let mut floor = f64::INFINITY;
+        for &j in seed {
+            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
+                return None;
+            }
+            let s = self.samples[j as usize];
+            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
+        }
+        let reach = self.params.reach;
+        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
+        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
+        let b = &self.by_node;
+        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
+        if total > FAR_MAX || cb - ca + 1 > 64 {
+            return None;
+        }
+        let qq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
+        Some(FarSeed { floor, qq, t: mask_radius(qq, -floor), rows: (ra, rb), cols: (ca, cb) })
+    }
+
     /// [`Self::nearest_far`] with AVX-512, into `out` (fresh, from
     /// `Nearest::new`); `false` (and `out` untouched) when the box holds
     /// more than [`FAR_MAX`] slots.
@@ -3003,32 +3045,10 @@ impl LearnedConstraint {
     #[target_feature(enable = "avx512f")]
     unsafe fn nearest_far_seeded_avx512(&self, q: Quat, win: usize, seed: &[u32], out: &mut Nearest) -> bool {
         use std::arch::x86_64::*;
-        let k = self.params.k.min(K_MAX);
-        let l = self.som.lattice();
-        if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
+        let Some(FarSeed { floor, qq, t, rows: (ra, rb), cols: (ca, cb) }) = self.far_seed_floor(q, win, seed) else {
             return false;
-        }
-        let (r0, c0, _) = l.coords(win);
-        let wc = (r0 | c0 << 10) as u32;
-        // L, with the keys' arithmetic (below and `nearest_far_avx512`).
-        let mut floor = f64::INFINITY;
-        for &j in seed {
-            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
-                return false;
-            }
-            let s = self.samples[j as usize];
-            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
-        }
-        let reach = self.params.reach;
-        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
-        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
-        let b = &self.by_node;
-        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
-        if total > FAR_MAX || cb - ca + 1 > 64 {
-            return false;
-        }
-        let qq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
-        let t = mask_radius(qq, -floor);
+        };
+        let (k, l, b) = (self.params.k.min(K_MAX), self.som.lattice(), &self.by_node);
         let (qx, qy, qz, qw) = (_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z), _mm512_set1_pd(q.w));
         let abs = _mm512_set1_epi64(i64::MAX);
         let sign = _mm512_set1_epi64(i64::MIN);
@@ -3106,31 +3126,10 @@ impl LearnedConstraint {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn nearest_far_seeded_avx2(&self, q: Quat, win: usize, seed: &[u32], out: &mut Nearest) -> bool {
         use std::arch::x86_64::*;
-        let k = self.params.k.min(K_MAX);
-        let l = self.som.lattice();
-        if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
+        let Some(FarSeed { floor, qq, t, rows: (ra, rb), cols: (ca, cb) }) = self.far_seed_floor(q, win, seed) else {
             return false;
-        }
-        let (r0, c0, _) = l.coords(win);
-        let wc = (r0 | c0 << 10) as u32;
-        let mut floor = f64::INFINITY;
-        for &j in seed {
-            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
-                return false;
-            }
-            let s = self.samples[j as usize];
-            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
-        }
-        let reach = self.params.reach;
-        let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
-        let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
-        let b = &self.by_node;
-        let total: usize = (ra..=rb).map(|r| b.start[r * l.cols + cb + 1] - b.start[r * l.cols + ca]).sum();
-        if total > FAR_MAX || cb - ca + 1 > 64 {
-            return false;
-        }
-        let qq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
-        let t = mask_radius(qq, -floor);
+        };
+        let (k, l, b) = (self.params.k.min(K_MAX), self.som.lattice(), &self.by_node);
         let qv = [_mm256_set1_pd(q.x), _mm256_set1_pd(q.y), _mm256_set1_pd(q.z), _mm256_set1_pd(q.w)];
         let (floor_v, zero) = (_mm256_set1_pd(floor), _mm256_setzero_pd());
         for r in ra..=rb {

@@ -71,7 +71,7 @@ impl Kernel {
         let mut v = vec![Kernel::Scalar];
         #[cfg(target_arch = "x86_64")]
         {
-            if is_x86_feature_detected!("avx2") {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
                 v.push(Kernel::Avx2);
                 v.push(Kernel::Avx2F32);
             }
@@ -81,6 +81,27 @@ impl Kernel {
             }
         }
         v
+    }
+
+    /// This kernel if this CPU can run it, else [`Kernel::Scalar`] (the
+    /// same answers, bit for bit). Every public kernel function starts
+    /// with it: a `Kernel` value can be built by any caller, on any CPU,
+    /// and running a vector kernel the CPU lacks would be undefined
+    /// behaviour. The detection is cached by the standard library.
+    #[inline]
+    pub fn runnable(self) -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let ok = match self {
+                Kernel::Scalar => true,
+                Kernel::Avx2 | Kernel::Avx2F32 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+                Kernel::Avx512 | Kernel::Avx512F32 => is_x86_feature_detected!("avx512f"),
+            };
+            if !ok {
+                return Kernel::Scalar;
+            }
+        }
+        self
     }
 
     pub fn name(self) -> &'static str {
@@ -205,6 +226,7 @@ pub fn argmin_sq_dist(kernel: Kernel, w: Weights<'_>, q: [f64; 4]) -> (usize, f6
 /// If the arrays (f64 and, when given, f32) differ in length.
 #[inline]
 pub fn argmin_sq_dist_screened(kernel: Kernel, w: Weights<'_>, s: Option<Weights32<'_>>, q: [f64; 4]) -> (usize, f64) {
+    let kernel = kernel.runnable();
     let n = w.x.len();
     assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
     if let Some(s) = &s {
@@ -216,8 +238,8 @@ pub fn argmin_sq_dist_screened(kernel: Kernel, w: Weights<'_>, s: Option<Weights
     match kernel {
         Kernel::Scalar => scalar(w, q, 0, (0, f64::INFINITY)),
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Kernel::Avx2` is only built when detection found AVX2
-        // (or by a caller of `available()`, which checks the same).
+        // SAFETY: `runnable()` above keeps a vector kernel only where this
+        // CPU has its features (AVX2 and FMA here).
         Kernel::Avx2 => unsafe { avx2(&w, q) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, for AVX-512F.
@@ -244,6 +266,7 @@ pub fn argmin_sq_dist_screened(kernel: Kernel, w: Weights<'_>, s: Option<Weights
 /// take. The same answer, bit for bit.
 #[inline]
 pub fn argmin_sq_dist_screened_ties(kernel: Kernel, w: Weights<'_>, s: Option<Weights32<'_>>, q: [f64; 4]) -> (usize, f64) {
+    let kernel = kernel.runnable();
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx512F32 {
         let n = w.x.len();
@@ -255,8 +278,8 @@ pub fn argmin_sq_dist_screened_ties(kernel: Kernel, w: Weights<'_>, s: Option<We
             );
             let body = n - n % 16;
             if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (16..=SCRATCH_KEYS).contains(&body)) {
-                // SAFETY: `Kernel::Avx512F32` exists only where AVX-512F was
-                // detected; lengths checked above; the keys fit the scratch.
+                // SAFETY: AVX-512F is present (`runnable()` above); lengths
+                // checked above; the keys fit the scratch.
                 return unsafe { avx512_f32::<true>(&w, &s, q, t) };
             }
         }
@@ -298,17 +321,14 @@ pub fn nudge_box(
     }
     let last = (rows - 1).checked_mul(stride).and_then(|v| v.checked_add(start)).and_then(|v| v.checked_add(len));
     assert!(last.is_some_and(|e| e <= n), "the box reaches past the columns");
-    match kernel {
+    match kernel.runnable() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: these kernels exist only where AVX-512F was detected;
+        // SAFETY: `runnable()` keeps these only where AVX-512F is present;
         // the box was checked to lie inside every column.
         Kernel::Avx512 | Kernel::Avx512F32 => unsafe { nudge_box_avx512(w, f, norms, x, lr, start, stride, rows, len) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX2 is checked here (cached), not only when the kernel
-        // was chosen: `Kernel` values can be built by any caller.
-        Kernel::Avx2 | Kernel::Avx2F32 if is_x86_feature_detected!("avx2") => unsafe {
-            nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len)
-        },
+        // SAFETY: as above, for AVX2.
+        Kernel::Avx2 | Kernel::Avx2F32 => unsafe { nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len) },
         _ => nudge_box_plain(w, f, norms, x, lr, start, stride, rows, len),
     }
 }
@@ -1259,6 +1279,7 @@ unsafe fn avx512_f32<const TIES: bool>(w: &Weights<'_>, s: &Weights32<'_>, q: [f
 /// If the arrays differ in length.
 #[inline]
 pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>, norms: Norms32<'_>, q: [f64; 4]) -> (usize, f64) {
+    let kernel = kernel.runnable();
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx512F32 {
         let n = w.x.len();
@@ -1269,15 +1290,15 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
         );
         let body = n - n % 16;
         if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (16..=SCRATCH_KEYS).contains(&body)) {
-            // SAFETY: `Kernel::Avx512F32` exists only where AVX-512F was
-            // detected; lengths checked above; the keys fit the scratch.
+            // SAFETY: AVX-512F is present (`runnable()` above); lengths
+            // checked above; the keys fit the scratch.
             if let Some(r) = unsafe { avx512_ties_dot(&w, &s, norms.0, q, t) } {
                 return r;
             }
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if kernel == Kernel::Avx2F32 && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+    if kernel == Kernel::Avx2F32 {
         let n = w.x.len();
         assert!(w.y.len() == n && w.z.len() == n && w.w.len() == n, "weight arrays differ in length");
         assert!(
@@ -1286,8 +1307,8 @@ pub fn argmin_sq_dist_ties_dot(kernel: Kernel, w: Weights<'_>, s: Weights32<'_>,
         );
         let body = n - n % 8;
         if let Some(t) = screen_slack(s.max_abs, q).filter(|_| (8..=SCRATCH_KEYS).contains(&body)) {
-            // SAFETY: AVX2 and FMA were just detected; lengths checked
-            // above; the keys fit the scratch.
+            // SAFETY: AVX2 and FMA are present (`runnable()` above);
+            // lengths checked above; the keys fit the scratch.
             if let Some(r) = unsafe { avx2_ties_dot(&w, &s, norms.0, q, t) } {
                 return r;
             }
@@ -1640,13 +1661,14 @@ pub fn winner_dot_screened(
     q: [f64; 4],
     nearest: bool,
 ) -> (usize, f64, bool) {
+    let kernel = kernel.runnable();
     let n = w.x.len();
     assert!(norms.len() == n && s.x.len() == n, "norms or f32 weights differ in length from the weights");
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx512F32 {
         if let Some(slack) = screen_slack(s.max_abs, q) {
-            // SAFETY: `Kernel::Avx512F32` is only built when AVX-512F was
-            // detected; lengths checked above.
+            // SAFETY: AVX-512F is present (`runnable()` above); lengths
+            // checked above.
             if let Some(r) = unsafe { avx512_dot(&w, &s, norms, q, slack, nearest) } {
                 return r;
             }
@@ -1791,6 +1813,54 @@ unsafe fn avx512_dot(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every `Kernel` value, those this CPU cannot run included.
+    fn every_kernel() -> Vec<Kernel> {
+        #[allow(unused_mut)]
+        let mut v = vec![Kernel::Scalar];
+        #[cfg(target_arch = "x86_64")]
+        v.extend([Kernel::Avx2, Kernel::Avx2F32, Kernel::Avx512, Kernel::Avx512F32]);
+        v
+    }
+
+    #[test]
+    fn a_kernel_this_cpu_lacks_runs_as_scalar_with_the_same_answers() {
+        // A caller can build any `Kernel`; one this CPU lacks must not run
+        // its instructions (undefined behaviour, SIGILL in practice) but
+        // fall back to the scalar loops. On a CPU with every feature this
+        // checks that `runnable` keeps them all.
+        let n = 203;
+        let mut seed = 11u64;
+        let f = [0, 1, 2, 3].map(|_| (0..n).map(|_| lcg(&mut seed)).collect::<Vec<f64>>());
+        let c = Cols::new(f);
+        let norms = norms32(c.w());
+        let avail = Kernel::available();
+        for k in every_kernel() {
+            assert_eq!(k.runnable() == k, avail.contains(&k), "{}", k.name());
+            for t in 0..20 {
+                let q = [lcg(&mut seed), lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)];
+                let want = argmin_sq_dist(Kernel::Scalar, c.w(), q);
+                let bits = |r: (usize, f64)| (r.0, r.1.to_bits());
+                assert_eq!(bits(argmin_sq_dist_screened(k, c.w(), Some(c.s()), q)), bits(want), "{} {t}", k.name());
+                assert_eq!(bits(argmin_sq_dist_screened_ties(k, c.w(), Some(c.s()), q)), bits(want), "{} {t}", k.name());
+                assert_eq!(bits(argmin_sq_dist_ties_dot(k, c.w(), c.s(), Norms32(&norms), q)), bits(want), "{} {t}", k.name());
+                let (i, d, _) = winner_dot_screened(k, c.w(), c.s(), &norms, q, false);
+                assert_eq!((i, d.to_bits()), bits(want), "{} {t}", k.name());
+            }
+            // The box update moves the same weights, bit for bit.
+            let (mut w0, mut w1) = (c.f.clone(), c.f.clone());
+            let (mut s0, mut s1) = (c.s.clone(), c.s.clone());
+            let (mut n0, mut n1) = (norms.clone(), norms.clone());
+            fn cols<T>(w: &mut [Vec<T>; 4]) -> [&mut [T]; 4] {
+                let [a, b, c, d] = w;
+                [a.as_mut_slice(), b.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()]
+            }
+            nudge_box(Kernel::Scalar, cols(&mut w0), cols(&mut s0), &mut n0, [0.1, -0.2, 0.3, 0.9], 0.25, 3, 20, 9, 11);
+            nudge_box(k, cols(&mut w1), cols(&mut s1), &mut n1, [0.1, -0.2, 0.3, 0.9], 0.25, 3, 20, 9, 11);
+            assert!(w0.iter().zip(&w1).all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())), "{}", k.name());
+            assert_eq!(s0, s1, "{}", k.name());
+        }
+    }
 
     fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

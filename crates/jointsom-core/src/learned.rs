@@ -426,6 +426,12 @@ struct ByNode {
     start: Vec<usize>,
 }
 
+/// NaN slots after the last sample in each [`ByNode`] column, so that the
+/// vector scans read whole vectors of 4 from any sample (plain loads;
+/// masked loads take twice the load slots on AVX2 CPUs) and mask the lanes
+/// past their run afterwards.
+const BY_NODE_PAD: usize = 4;
+
 /// Largest map for which [`LearnedConstraint::winner_ball`] is computed:
 /// the O(nodes^2) pass takes about 0.03 s on 2 cores at 4096 nodes (0.17 s
 /// at 10,000); larger maps find every winner by search.
@@ -1103,6 +1109,10 @@ impl LearnedConstraint {
             }
         }
         by_node.start.push(by_node.x.len());
+        // Room for whole vectors of 4 past the last sample (see ByNode).
+        for v in [&mut by_node.x, &mut by_node.y, &mut by_node.z, &mut by_node.w] {
+            v.extend([f64::NAN; BY_NODE_PAD]);
+        }
         let mut c = LearnedConstraint {
             som,
             samples,
@@ -2574,22 +2584,14 @@ impl LearnedConstraint {
         let sign = _mm256_set1_pd(-0.0);
         let mut t = o;
         while t < end {
-            let d = if end - t >= 4 {
-                // SAFETY: t + 4 <= end <= the columns' length.
-                let ld = |c: &[f64]| _mm256_loadu_pd(c.as_ptr().add(t));
-                _mm256_add_pd(
-                    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, ld(&b.x)), _mm256_mul_pd(qy, ld(&b.y))), _mm256_mul_pd(qz, ld(&b.z))),
-                    _mm256_mul_pd(qw, ld(&b.w)),
-                )
-            } else {
-                let lanes = tail_mask(end - t);
-                // SAFETY: masked-off lanes are not read; t + (end - t) <= end.
-                let ld = |c: &[f64]| _mm256_maskload_pd(c.as_ptr().add(t), lanes);
-                _mm256_add_pd(
-                    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, ld(&b.x)), _mm256_mul_pd(qy, ld(&b.y))), _mm256_mul_pd(qz, ld(&b.z))),
-                    _mm256_mul_pd(qw, ld(&b.w)),
-                )
-            };
+            // SAFETY: t < end <= the samples' count, and the columns hold
+            // BY_NODE_PAD >= 3 slots past it (lanes past `end` masked
+            // below).
+            let ld = |c: &[f64]| _mm256_loadu_pd(c.as_ptr().add(t));
+            let d = _mm256_add_pd(
+                _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(qx, ld(&b.x)), _mm256_mul_pd(qy, ld(&b.y))), _mm256_mul_pd(qz, ld(&b.z))),
+                _mm256_mul_pd(qw, ld(&b.w)),
+            );
             // -|d|: set the sign bit.
             let key = _mm256_or_pd(d, sign);
             let live = if end - t >= 4 { 0xF } else { (1u32 << (end - t)) - 1 };
@@ -3094,20 +3096,22 @@ impl LearnedConstraint {
         true
     }
 
-    /// `|q.s|` of samples `o..o + 4` (by node; lanes at or past `end` read
-    /// as 0), with the box scan's key arithmetic.
+    /// `|q.s|` of samples `o..o + 4` (by node), with the box scan's key
+    /// arithmetic; lanes at or past `end` hold whatever follows (the next
+    /// node's samples or NaN padding): callers mask them.
     ///
     /// # Safety
-    /// AVX2; `o < end <=` the columns' length.
+    /// AVX2; `o < end <=` the samples' count.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn abs_dots_avx2(&self, q: [std::arch::x86_64::__m256d; 4], o: usize, end: usize) -> std::arch::x86_64::__m256d {
         use std::arch::x86_64::*;
         let b = &self.by_node;
-        let lanes = if end - o >= 4 { _mm256_set1_epi64x(-1) } else { tail_mask(end - o) };
-        // SAFETY: masked-off lanes are not read; o < end <= len.
-        let ld = |c: &[f64]| _mm256_maskload_pd(c.as_ptr().add(o), lanes);
+        debug_assert!(o < end && end + BY_NODE_PAD <= b.x.len());
+        // SAFETY: o < end <= the samples' count, and the columns hold
+        // BY_NODE_PAD >= 3 slots past it.
+        let ld = |c: &[f64]| _mm256_loadu_pd(c.as_ptr().add(o));
         let d = _mm256_add_pd(
             _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(q[0], ld(&b.x)), _mm256_mul_pd(q[1], ld(&b.y))), _mm256_mul_pd(q[2], ld(&b.z))),
             _mm256_mul_pd(q[3], ld(&b.w)),

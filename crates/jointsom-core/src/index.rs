@@ -33,6 +33,12 @@ const MARGIN: f64 = 1e-9;
 /// Largest (padded) tile count searched on the stack; larger indexes fall
 /// back to the full scan.
 const MAX_TILES: usize = 1024;
+/// Tiles of at least this many blocks of `LANES` members, and at most
+/// `MAX_BLOCKS`, have their blocks pruned by the AVX2 visit; the others
+/// are measured whole (for a tile of two blocks the test costs more than
+/// it saves).
+const MIN_BLOCKS: usize = 4;
+const MAX_BLOCKS: usize = 64;
 
 /// Tiles of a lattice with centres and radii; see the module docs.
 #[derive(Clone, Debug)]
@@ -55,11 +61,28 @@ pub struct TileIndex {
     mw: Vec<f64>,
     /// Node index of each member slot (`u32::MAX` for padding).
     mi: Vec<u32>,
+    /// A ball over each block of `LANES` member slots (centre and radius,
+    /// like the tiles'), padded with 4 +inf blocks: the AVX2 visit measures
+    /// only the blocks within reach of its best distance.
+    bx: Vec<f64>,
+    by: Vec<f64>,
+    bz: Vec<f64>,
+    bw: Vec<f64>,
+    br: Vec<f64>,
     max_abs: f64,
 }
 
-fn side(n: usize) -> usize {
-    ((n as f64).sqrt() * 0.75).round().max(1.0) as usize
+/// Nodes per tile side along a lattice dimension of `n` nodes: about
+/// `0.75 sqrt(n)` (so a 30 x 30 map has 64 tiles of 16 nodes). On 3-D
+/// lattices without AVX-512, about `1.25 sqrt(n)` (a 10 x 10 x 9 map: 27
+/// tiles of up to 64 nodes instead of 125 of up to 8), whose AVX2 visits
+/// measure only the member blocks within reach: there the pass over the
+/// tile centres was the search's largest cost (far queries visit one
+/// tile). The AVX-512 code, tuned on the smaller tiles and not measured
+/// with these, keeps them.
+fn side(n: usize, solid: bool) -> usize {
+    let c = if solid && Level::best() != Level::Avx512 { 1.25 } else { 0.75 };
+    ((n as f64).sqrt() * c).round().max(1.0) as usize
 }
 
 impl TileIndex {
@@ -70,7 +93,8 @@ impl TileIndex {
         if n < 128 || n != lattice.len() {
             return None;
         }
-        let (sr, sc, sl) = (side(lattice.rows), side(lattice.cols), side(lattice.layers));
+        let solid = lattice.layers > 1;
+        let (sr, sc, sl) = (side(lattice.rows, solid), side(lattice.cols, solid), side(lattice.layers, solid));
         let (tr, tc, tl) = (lattice.rows.div_ceil(sr), lattice.cols.div_ceil(sc), lattice.layers.div_ceil(sl));
         let tiles = tr * tc * tl;
         let mut groups: Vec<Vec<u32>> = vec![Vec::new(); tiles];
@@ -79,6 +103,18 @@ impl TileIndex {
             groups[((l / sl) * tr + r / sr) * tc + c / sc].push(i as u32);
         }
         groups.retain(|g| !g.is_empty());
+        if lattice.layers > 1 {
+            // On 3-D lattices each block of 8 members is a 2 x 2 x 2 cube
+            // where the tile allows (the AVX2 visit prunes blocks by their
+            // balls, tighter for cubes than for runs of rows); node order
+            // within a block, as the visits' tie rule needs.
+            for g in &mut groups {
+                g.sort_by_key(|&i| {
+                    let (r, c, l) = lattice.coords(i as usize);
+                    (l / 2, r / 2, c / 2, i)
+                });
+            }
+        }
         let tiles = groups.len();
         let padded = tiles.div_ceil(LANES) * LANES;
         let mut ix = TileIndex {
@@ -96,6 +132,11 @@ impl TileIndex {
             mz: Vec::new(),
             mw: Vec::new(),
             mi: Vec::new(),
+            bx: Vec::new(),
+            by: Vec::new(),
+            bz: Vec::new(),
+            bw: Vec::new(),
+            br: Vec::new(),
             max_abs: 0.0,
         };
         for (t, g) in groups.iter().enumerate() {
@@ -131,6 +172,27 @@ impl TileIndex {
             ix.cn[t] = cx * cx + cy * cy + cz * cz + cw * cw;
         }
         ix.start.push(ix.mx.len());
+        for o in (0..ix.mx.len()).step_by(LANES) {
+            let real: Vec<usize> = (o..o + LANES).filter(|&s| ix.mi[s] != u32::MAX).collect();
+            let k = real.len() as f64;
+            let mean = |c: &[f64]| real.iter().map(|&s| c[s]).sum::<f64>() / k;
+            let c = [mean(&ix.mx), mean(&ix.my), mean(&ix.mz), mean(&ix.mw)];
+            let r = real
+                .iter()
+                .map(|&s| {
+                    ((ix.mx[s] - c[0]).powi(2) + (ix.my[s] - c[1]).powi(2) + (ix.mz[s] - c[2]).powi(2) + (ix.mw[s] - c[3]).powi(2)).sqrt()
+                })
+                .fold(0.0f64, f64::max);
+            ix.bx.push(c[0]);
+            ix.by.push(c[1]);
+            ix.bz.push(c[2]);
+            ix.bw.push(c[3]);
+            ix.br.push(r * (1.0 + MARGIN) + f64::MIN_POSITIVE);
+        }
+        for v in [&mut ix.bx, &mut ix.by, &mut ix.bz, &mut ix.bw] {
+            v.extend([f64::INFINITY; 4]);
+        }
+        ix.br.extend([0.0; 4]);
         Some(ix)
     }
 
@@ -242,10 +304,11 @@ impl TileIndex {
             }
             (first(sp, reduce_min(m)), (usize::MAX, f64::INFINITY))
         };
+        let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
         let mut best_p = (usize::MAX, f64::INFINITY);
         let mut best_n = (usize::MAX, f64::INFINITY);
-        let m = self.max_abs.max(q.iter().fold(0.0f64, |m, v| m.max(v.abs()))).max(1e-150);
-        let reach_of = |b: f64| (b + MARGIN * m * m).sqrt() * (1.0 + MARGIN);
+        let slack = MARGIN * m * m;
+        let reach_of = |b: f64| (b + slack).sqrt() * (1.0 + MARGIN);
         let plus_first = dmin_p <= dmin_n;
         let out_of_reach = |dmin: f64, b: f64| {
             let lim = self.r_max + reach_of(b);
@@ -253,21 +316,22 @@ impl TileIndex {
         };
         let (mut use_p, mut use_n) = (true, nearest);
         if plus_first {
-            self.visit_avx2(tp, q, &mut best_p);
+            self.visit_avx2(tp, q, &mut best_p, None, slack);
             if nearest {
                 use_n = !out_of_reach(dmin_n, best_p.1);
                 if use_n {
-                    self.visit_avx2(tn, neg, &mut best_n);
+                    self.visit_avx2(tn, neg, &mut best_n, None, slack);
                 }
             }
         } else {
-            self.visit_avx2(tn, neg, &mut best_n);
+            self.visit_avx2(tn, neg, &mut best_n, None, slack);
             use_p = !out_of_reach(dmin_p, best_n.1);
             if use_p {
-                self.visit_avx2(tp, q, &mut best_p);
+                self.visit_avx2(tp, q, &mut best_p, None, slack);
             }
         }
-        let reach_v = _mm256_set1_pd(reach_of(best_p.1.min(best_n.1)));
+        let reach = reach_of(best_p.1.min(best_n.1));
+        let reach_v = _mm256_set1_pd(reach);
         let grow = _mm256_set1_pd(1.0 + MARGIN);
         let in_reach = |o: usize, d: *const f64| {
             // SAFETY: o + 8 <= padded; every slot of d written above.
@@ -278,7 +342,10 @@ impl TileIndex {
             };
             half(o) | half(o + 4) << 4
         };
-        let limit = self.tiles.div_ceil(3) as u32 + 1 + u32::from(nearest);
+        // (Half the tiles, where the other levels give up at a third: the
+        // visits prune their blocks, so more tiles still cost less than
+        // the full scan.)
+        let limit = self.tiles.div_ceil(2) as u32 + 1 + u32::from(nearest);
         let mut masks = [(0u8, 0u8); MAX_TILES / LANES];
         let mut count = 0;
         let mut o = 0;
@@ -298,14 +365,14 @@ impl TileIndex {
             while mp != 0 {
                 let t = o + mp.trailing_zeros() as usize;
                 if t != tp {
-                    self.visit_avx2(t, q, &mut best_p);
+                    self.visit_avx2(t, q, &mut best_p, Some(reach), slack);
                 }
                 mp &= mp - 1;
             }
             while mn != 0 {
                 let t = o + mn.trailing_zeros() as usize;
                 if t != tn {
-                    self.visit_avx2(t, neg, &mut best_n);
+                    self.visit_avx2(t, neg, &mut best_n, Some(reach), slack);
                 }
                 mn &= mn - 1;
             }
@@ -318,27 +385,34 @@ impl TileIndex {
     }
 
     /// [`TileIndex::visit_avx512`] on AVX2: each block of 8 members as two
-    /// halves, the same f64 operations lane by lane.
+    /// halves, the same f64 operations lane by lane; but of a tile of more
+    /// than one block, only the blocks whose ball comes within `reach` (a
+    /// member at distance `B` or less lies within `r + sqrt(B)` of its
+    /// block's centre; `reach` is at least `sqrt(B)` with the tiles'
+    /// margins, `B` the best distance so far of either sign). Without a
+    /// `reach` (a first visit), the block with the nearest centre first,
+    /// then `reach` from its best (`slack`: the margin `MARGIN M^2`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn visit_avx2(&self, t: usize, q: [f64; 4], best: &mut (usize, f64)) {
+    unsafe fn visit_avx2(&self, t: usize, q: [f64; 4], best: &mut (usize, f64), reach: Option<f64>, slack: f64) {
         use crate::simd::avx2::{bits, reduce_min};
         use std::arch::x86_64::*;
         let (a, b) = (self.start[t], self.start[t + 1]);
         let (qx, qy, qz, qw) = (_mm256_set1_pd(q[0]), _mm256_set1_pd(q[1]), _mm256_set1_pd(q[2]), _mm256_set1_pd(q[3]));
-        let dist = |o: usize| {
-            // SAFETY: o + 4 <= b <= the member arrays' length.
-            let dx = _mm256_sub_pd(_mm256_loadu_pd(self.mx.as_ptr().add(o)), qx);
-            let dy = _mm256_sub_pd(_mm256_loadu_pd(self.my.as_ptr().add(o)), qy);
-            let dz = _mm256_sub_pd(_mm256_loadu_pd(self.mz.as_ptr().add(o)), qz);
-            let dw = _mm256_sub_pd(_mm256_loadu_pd(self.mw.as_ptr().add(o)), qw);
+        let sq = |p: [*const f64; 4]| {
+            // SAFETY: the callers keep 4 slots inside each array.
+            let dx = _mm256_sub_pd(_mm256_loadu_pd(p[0]), qx);
+            let dy = _mm256_sub_pd(_mm256_loadu_pd(p[1]), qy);
+            let dz = _mm256_sub_pd(_mm256_loadu_pd(p[2]), qz);
+            let dw = _mm256_sub_pd(_mm256_loadu_pd(p[3]), qw);
             _mm256_add_pd(
                 _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz)),
                 _mm256_mul_pd(dw, dw),
             )
         };
-        let mut o = a;
-        while o < b {
+        // o + 4 <= b <= the member arrays' length.
+        let dist = |o: usize| sq([self.mx.as_ptr().add(o), self.my.as_ptr().add(o), self.mz.as_ptr().add(o), self.mw.as_ptr().add(o)]);
+        let block = |o: usize, best: &mut (usize, f64)| {
             let (lo, hi) = (dist(o), dist(o + 4));
             let mn = reduce_min(_mm256_min_pd(lo, hi));
             if mn <= best.1 {
@@ -349,7 +423,51 @@ impl TileIndex {
                     *best = (i, mn);
                 }
             }
-            o += LANES;
+        };
+        let (ga, gb) = (a / LANES, b / LANES);
+        if gb - ga < MIN_BLOCKS || gb - ga > MAX_BLOCKS {
+            for g in ga..gb {
+                block(g * LANES, best);
+            }
+            return;
+        }
+        // Squared distances to the tile's block centres (every slot of
+        // 0..gb - ga written before it is read; g + 4 <= the block arrays'
+        // length, which have 4 padding balls).
+        let mut dd = std::mem::MaybeUninit::<[f64; MAX_BLOCKS + 4]>::uninit();
+        let dp = dd.as_mut_ptr().cast::<f64>();
+        let mut mn = _mm256_set1_pd(f64::INFINITY);
+        let mut g = ga;
+        while g < gb {
+            let d = sq([self.bx.as_ptr().add(g), self.by.as_ptr().add(g), self.bz.as_ptr().add(g), self.bw.as_ptr().add(g)]);
+            _mm256_storeu_pd(dp.add(g - ga), d);
+            mn = _mm256_min_pd(mn, d);
+            g += 4;
+        }
+        let reach = match reach {
+            Some(r) => r,
+            None => {
+                // The block nearest by centre (padding balls are +inf and
+                // the first of equal distances is taken).
+                let m = reduce_min(mn);
+                let first = (0..gb - ga).find(|&j| *dp.add(j) == m).unwrap_or(0);
+                block((ga + first) * LANES, best);
+                *dp.add(first) = f64::INFINITY;
+                (best.1 + slack).sqrt() * (1.0 + MARGIN)
+            }
+        };
+        let (reach, grow) = (_mm256_set1_pd(reach), _mm256_set1_pd(1.0 + MARGIN));
+        let mut g = ga;
+        while g < gb {
+            let lim = _mm256_add_pd(_mm256_loadu_pd(self.br.as_ptr().add(g)), reach);
+            let lim2 = _mm256_mul_pd(_mm256_mul_pd(lim, lim), grow);
+            let live = if gb - g >= 4 { 0xF } else { (1u32 << (gb - g)) - 1 };
+            let mut near = u32::from(bits(_mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_loadu_pd(dp.add(g - ga)), lim2))) & live;
+            while near != 0 {
+                block((g + near.trailing_zeros() as usize) * LANES, best);
+                near &= near - 1;
+            }
+            g += 4;
         }
     }
 

@@ -1,3 +1,6 @@
+//! Times the tile index against the screened search: `cargo run --release
+//! --example tiles_probe -- [SIDE [LAYERS [EPOCHS]]]` (default a 30 x 30 map
+//! trained to convergence on the paper's spiral data).
 use jointsom_core::index::TileIndex;
 use jointsom_core::kernels::Weights;
 use jointsom_core::som::{train, SignMode, SomParams};
@@ -5,7 +8,12 @@ use jointsom_core::synthetic::spiral_cap;
 use std::time::Instant;
 fn main() {
     let data = spiral_cap(5000, 90f64.to_radians());
-    let (som, _) = train(&SomParams::default(), &data, 0, &mut |_| true).unwrap();
+    let side: usize = std::env::args().nth(1).and_then(|v| v.parse().ok()).unwrap_or(30);
+    let layers: usize = std::env::args().nth(2).and_then(|v| v.parse().ok()).unwrap_or(1);
+    let epochs: usize = std::env::args().nth(3).and_then(|v| v.parse().ok()).unwrap_or(1000);
+    let params =
+        SomParams { lattice: jointsom_core::som::Lattice { rows: side, cols: side, layers }, max_epochs: epochs, ..SomParams::default() };
+    let (som, _) = train(&params, &data, 0, &mut |_| true).unwrap();
     let p = som.prototypes();
     let (x, y, z, w): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (
         p.iter().map(|q| q.x).collect(),

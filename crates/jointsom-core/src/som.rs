@@ -698,8 +698,16 @@ impl Som {
             self.tiles = std::sync::OnceLock::new();
             self.units = std::sync::OnceLock::new();
         }
-        let (win, _) = if lr == 1.0 && !boxes.is_empty() {
-            // Learning rate 1 copies x into whole neighbourhoods: ties.
+        // Learning rate 1 copies x into whole neighbourhoods: ties, for
+        // which the dot-product screen (`|w|^2 - 2 w.q`, see
+        // `argmin_sq_dist_ties_dot`) suits better than the kernel's own.
+        // On AVX2 it is also faster in every other phase (four fused
+        // multiply-adds a block against twelve operations and the key
+        // packing of `Kernel::Avx2F32`'s screen; the winner-only phase of
+        // `examples/train_speed.rs` 284 -> 208 ns per presentation on an
+        // AMD EPYC). The same winner either way.
+        let dot = (lr == 1.0 && !boxes.is_empty()) || self.kernel == Kernel::Avx2F32;
+        let (win, _) = if dot {
             let w = Weights { x: &self.wx, y: &self.wy, z: &self.wz, w: &self.ww };
             let s = Weights32 { x: &self.fx, y: &self.fy, z: &self.fz, w: &self.fw, max_abs: self.max_abs };
             argmin_sq_dist_ties_dot(self.kernel, w, s, Norms32(&self.sq32), x.to_array())

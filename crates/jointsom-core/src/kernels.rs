@@ -390,24 +390,40 @@ unsafe fn nudge_box_avx2(
     let wp = w.map(|c| c.as_mut_ptr());
     let fp = f.map(|c| c.as_mut_ptr());
     let np = norms.as_mut_ptr();
+    // One block of 4 nodes from `o`, from the weights `a` read there.
+    let block = |o: usize, a: [__m256d; 4]| {
+        let mut sq = _mm_setzero_ps();
+        for c in 0..4 {
+            // SAFETY: o + 4 <= end, inside the columns (checked by the
+            // caller).
+            let a = _mm256_add_pd(a[c], _mm256_mul_pd(lv, _mm256_sub_pd(xv[c], a[c])));
+            _mm256_storeu_pd(wp[c].add(o), a);
+            let copy = _mm256_cvtpd_ps(a);
+            _mm_storeu_ps(fp[c].add(o), copy);
+            let cc = _mm_mul_ps(copy, copy);
+            sq = if c == 0 { cc } else { _mm_add_ps(sq, cc) };
+        }
+        _mm_storeu_ps(np.add(o), sq);
+    };
+    // SAFETY (loads): o + 4 <= end, inside the columns.
+    let load = |o: usize| [0, 1, 2, 3].map(|c| _mm256_loadu_pd(wp[c].add(o)));
     for r in 0..rows {
         let (mut o, end) = (start + r * stride, start + r * stride + len);
-        while o + 4 <= end {
-            let mut sq = _mm_setzero_ps();
-            for c in 0..4 {
-                // SAFETY: o + 4 <= end, inside the columns (checked by the
-                // caller).
-                let p = wp[c].add(o);
-                let a = _mm256_loadu_pd(p);
-                let a = _mm256_add_pd(a, _mm256_mul_pd(lv, _mm256_sub_pd(xv[c], a)));
-                _mm256_storeu_pd(p, a);
-                let copy = _mm256_cvtpd_ps(a);
-                _mm_storeu_ps(fp[c].add(o), copy);
-                let cc = _mm_mul_ps(copy, copy);
-                sq = if c == 0 { cc } else { _mm_add_ps(sq, cc) };
+        if len >= 4 {
+            // Whole blocks, the row's last 1-3 nodes as a block ending at
+            // the row's end: it overlaps the block before, so its weights
+            // are read before any of the row is written, and the
+            // overlapping lanes are written twice with the same values
+            // (the same operations on the same inputs).
+            let last = (end - 4, load(end - 4));
+            while o + 4 <= end {
+                block(o, load(o));
+                o += 4;
             }
-            _mm_storeu_ps(np.add(o), sq);
-            o += 4;
+            if o < end {
+                block(last.0, last.1);
+            }
+            continue;
         }
         while o < end {
             let mut copy = [0.0f32; 4];

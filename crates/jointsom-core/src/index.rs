@@ -17,9 +17,10 @@
 //! holds with relative and absolute margins of 1e-9 (f64 rounding of `dc`,
 //! `r` and the exact distances is below 1e-14 of `M^2`, `M` bounding every
 //! component), `B` being the best distance of either sign so far. When
-//! more than a third of the tiles stay in reach (an untrained, disordered
-//! map), [`TileIndex::winner`] returns `None` and the caller runs the
-//! full screened scan instead.
+//! more than a third of the tiles stay in reach (half with AVX2, whose
+//! visits also skip the blocks of 8 members out of reach; an untrained,
+//! disordered map), [`TileIndex::winner`] returns `None` and the caller
+//! runs the full screened scan instead.
 
 use crate::kernels::Weights;
 use crate::simd::Level;
@@ -33,6 +34,15 @@ const MARGIN: f64 = 1e-9;
 /// Largest (padded) tile count searched on the stack; larger indexes fall
 /// back to the full scan.
 const MAX_TILES: usize = 1024;
+/// Lanes `0..n` (`n < 4`) set, as a 64-bit mask for 4 f64 lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn tail4(n: usize) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    _mm256_cmpgt_epi64(_mm256_set1_epi64x(n as i64), _mm256_setr_epi64x(0, 1, 2, 3))
+}
+
 /// Tiles of at least this many blocks of `LANES` members, and at most
 /// `MAX_BLOCKS`, have their blocks pruned by the AVX2 visit; the others
 /// are measured whole (for a tile of two blocks the test costs more than
@@ -106,13 +116,20 @@ impl TileIndex {
         if lattice.layers > 1 {
             // On 3-D lattices each block of 8 members is a 2 x 2 x 2 cube
             // where the tile allows (the AVX2 visit prunes blocks by their
-            // balls, tighter for cubes than for runs of rows); node order
-            // within a block, as the visits' tie rule needs.
+            // balls, tighter for cubes than for runs of rows). Then node
+            // order within each block (of `LANES` slots: every tile's run
+            // starts at a multiple of `LANES`), which the vector visits'
+            // tie rule needs (the first lane holding the minimum is the
+            // lowest index); at a tile's odd edges a block holds parts of
+            // two cubes, which the first sort alone leaves out of order.
             for g in &mut groups {
                 g.sort_by_key(|&i| {
                     let (r, c, l) = lattice.coords(i as usize);
                     (l / 2, r / 2, c / 2, i)
                 });
+                for block in g.chunks_mut(LANES) {
+                    block.sort_unstable();
+                }
             }
         }
         let tiles = groups.len();
@@ -227,7 +244,9 @@ impl TileIndex {
 
     /// [`TileIndex::winner_avx512`] on AVX2 (two halves of 4 lanes per
     /// block of 8): the same operations in the same order, so the same
-    /// tiles, bounds and answers.
+    /// bounds and answers; it gives up at half the tiles in reach (not a
+    /// third), and its visits skip member blocks out of reach
+    /// ([`TileIndex::visit_avx2`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn winner_avx2(&self, q: [f64; 4], nearest: bool) -> Option<(usize, f64, bool)> {
@@ -436,19 +455,23 @@ impl TileIndex {
         // length, which have 4 padding balls).
         let mut dd = std::mem::MaybeUninit::<[f64; MAX_BLOCKS + 4]>::uninit();
         let dp = dd.as_mut_ptr().cast::<f64>();
-        let mut mn = _mm256_set1_pd(f64::INFINITY);
+        let inf = _mm256_set1_pd(f64::INFINITY);
+        let mut mn = inf;
         let mut g = ga;
         while g < gb {
             let d = sq([self.bx.as_ptr().add(g), self.by.as_ptr().add(g), self.bz.as_ptr().add(g), self.bw.as_ptr().add(g)]);
             _mm256_storeu_pd(dp.add(g - ga), d);
+            // Lanes past the tile (the next tile's blocks, or padding) do
+            // not count for the nearest block.
+            let d = if gb - g >= 4 { d } else { _mm256_blendv_pd(inf, d, _mm256_castsi256_pd(tail4(gb - g))) };
             mn = _mm256_min_pd(mn, d);
             g += 4;
         }
         let reach = match reach {
             Some(r) => r,
             None => {
-                // The block nearest by centre (padding balls are +inf and
-                // the first of equal distances is taken).
+                // The block nearest by centre (the first of equal
+                // distances).
                 let m = reduce_min(mn);
                 let first = (0..gb - ga).find(|&j| *dp.add(j) == m).unwrap_or(0);
                 block((ga + first) * LANES, best);
@@ -669,8 +692,9 @@ impl TileIndex {
             );
             let mn = _mm512_reduce_min_pd(d);
             if mn <= best.1 {
-                // Members ascend by node index (padding, +inf, last): the
-                // first lane holding the minimum has the lowest index.
+                // Within a block members ascend by node index (padding,
+                // +inf, last; see `build`): the first lane holding the
+                // minimum has the block's lowest such index.
                 let k = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(d, _mm512_set1_pd(mn));
                 let i = *self.mi.get_unchecked(o + k.trailing_zeros() as usize) as usize;
                 if mn < best.1 || i < best.0 {

@@ -368,8 +368,9 @@ fn nudge_box_plain(
 /// columns together, the weights' arithmetic of [`nudge_box_plain`] lane
 /// by lane (the same bits), the f32 copies converted from the new weights
 /// and their squared norm in f32 as [`norm32`] writes it; the last nodes
-/// of a row (fewer than 4) one by one (masked stores are slow on AMD's
-/// AVX2 CPUs).
+/// of a row (fewer than 4) as one block ending at the row's end, which
+/// overlaps the block before (masked stores are slow on AMD's AVX2 CPUs);
+/// rows shorter than 4 one node at a time.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
@@ -1837,6 +1838,49 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         v.extend([Kernel::Avx2, Kernel::Avx2F32, Kernel::Avx512, Kernel::Avx512F32]);
         v
+    }
+
+    #[test]
+    fn every_kernel_nudges_every_box_shape_as_the_scalar_loop() {
+        // Rows of every length around the vector width (the AVX2 update
+        // writes a row's last nodes as a block overlapping the one before),
+        // strides below the row length and 0 (rows overlapping: each row's
+        // update sees the rows before), several start offsets and rates.
+        let n = 80;
+        let mut seed = 3u64;
+        let f = [0, 1, 2, 3].map(|_| (0..n).map(|_| lcg(&mut seed)).collect::<Vec<f64>>());
+        let c = Cols::new(f);
+        let norms = norms32(c.w());
+        fn cols<T>(w: &mut [Vec<T>; 4]) -> [&mut [T]; 4] {
+            let [a, b, c, d] = w;
+            [a.as_mut_slice(), b.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()]
+        }
+        for k in Kernel::available() {
+            for len in 1..=13 {
+                for stride in 0..=14 {
+                    for rows in 1..=4 {
+                        for start in [0, 1, 3, 5] {
+                            for lr in [0.25, 1.0] {
+                                let run = |k: Kernel| {
+                                    let (mut w, mut s, mut nm) = (c.f.clone(), c.s.clone(), norms.clone());
+                                    nudge_box(k, cols(&mut w), cols(&mut s), &mut nm, [0.1, -0.2, 0.3, 0.9], lr, start, stride, rows, len);
+                                    (
+                                        w.map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()),
+                                        s,
+                                        nm.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                                    )
+                                };
+                                assert!(
+                                    run(k) == run(Kernel::Scalar),
+                                    "{} len {len} stride {stride} rows {rows} start {start} lr {lr}",
+                                    k.name()
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -1579,7 +1579,9 @@ impl LearnedConstraint {
             len,
             #[inline(always)]
             |o, end, thr| {
-                // SAFETY: AVX2 (this function's); lanes past `end` are not read.
+                // SAFETY: AVX2 (this function's); lanes past `end` are read
+                // from the columns' padding or the next node and masked off
+                // (`live`).
                 unsafe {
                     let t = _mm256_set1_pd(thr);
                     let mut kb = [0.0f64; 8];

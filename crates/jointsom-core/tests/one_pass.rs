@@ -182,3 +182,76 @@ fn every_kernel_gives_the_same_winners() {
         }
     }
 }
+
+#[test]
+fn the_tile_index_keeps_the_lowest_index_of_exact_ties_on_3d_maps() {
+    // Training with learning rate 1 copies a pattern into whole
+    // neighbourhoods, so trained maps have exact ties; the winner is then
+    // the lowest node index. On 3-D lattices the index orders a tile's
+    // members in 2 x 2 x 2 cubes, so each block of 8 must still ascend by
+    // index where cubes are cut by the tile's edges (odd sides, one-layer
+    // tiles). Nodes copy a near node's weight (along one axis, at random,
+    // or across cubes), and the queries sit exactly on the copied weights.
+    use jointsom_core::index::TileIndex;
+    use jointsom_core::kernels::Weights;
+    use jointsom_core::simd::Level;
+    let data = spiral_cap(3000, 90f64.to_radians());
+    let mut rng = Pcg64Mcg::seed_from_u64(17);
+    for lattice in [Lattice::cube(10, 10, 9), Lattice::cube(12, 12, 12), Lattice::cube(7, 9, 5)] {
+        let p = SomParams { lattice, max_epochs: 60, ..SomParams::default() };
+        let (trained, _) = train(&p, &data, 2, &mut |_| true).unwrap();
+        for axis in 0..5 {
+            let mut w = trained.prototypes();
+            for i in 0..lattice.len() {
+                let (r, c, l) = lattice.coords(i);
+                let from = match axis {
+                    0 if r % 2 == 1 => Some(i - lattice.cols),
+                    1 if c % 2 == 1 => Some(i - 1),
+                    2 if l % 2 == 1 => Some(i - lattice.rows * lattice.cols),
+                    // A random node at most 2 steps away along each axis
+                    // (ties across the cubes of a tile, in either order).
+                    3 if rng.random_range(0.0..1.0) < 0.3 => {
+                        let near = |v: usize, n: usize, rng: &mut Pcg64Mcg| {
+                            (v as i64 + rng.random_range(-2i64..=2)).clamp(0, n as i64 - 1) as usize
+                        };
+                        let (r2, c2, l2) =
+                            (near(r, lattice.rows, &mut rng), near(c, lattice.cols, &mut rng), near(l, lattice.layers, &mut rng));
+                        Some((l2 * lattice.rows + r2) * lattice.cols + c2)
+                    }
+                    // The next cube's node one row up: where a tile's
+                    // cubes are cut (a one-layer tile), the two share a
+                    // block with the higher index first.
+                    4 if r % 2 == 1 && c + 2 < lattice.cols => Some(i - lattice.cols + 2),
+                    _ => None,
+                };
+                if let Some(f) = from {
+                    w[i] = w[f];
+                }
+            }
+            let som = Som::from_prototypes(lattice, &w).unwrap();
+            let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
+            let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
+            let ix = TileIndex::build(lattice, Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
+            let mut qs: Vec<Quat> = w.iter().step_by(3).copied().collect();
+            qs.extend(w.iter().step_by(7).map(|q| Quat::from_xyzw(q.x + 1e-3 * rng.random_range(-0.5..0.5), q.y, q.z, q.w)));
+            for nearest in [false, true] {
+                let mode = if nearest { SignMode::Nearest } else { SignMode::Strict };
+                let want: Vec<_> = qs.iter().map(|&q| som.winner_two_pass(q, mode)).collect();
+                for level in Level::available() {
+                    let mut answered = 0;
+                    for (q, b) in qs.iter().zip(&want) {
+                        if let Some((i, d, f)) = ix.winner_at(level, q.to_array(), nearest) {
+                            answered += 1;
+                            assert_eq!(
+                                (i as u32, d.to_bits(), f),
+                                (b.index, b.dist2.to_bits(), b.flipped),
+                                "{lattice:?} axis {axis} {level:?} nearest {nearest} q {q:?}"
+                            );
+                        }
+                    }
+                    assert!(answered * 4 > qs.len(), "{lattice:?} {level:?} {nearest}: {answered} of {}", qs.len());
+                }
+            }
+        }
+    }
+}

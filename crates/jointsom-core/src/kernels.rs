@@ -1831,6 +1831,12 @@ unsafe fn avx512_dot(
 mod tests {
     use super::*;
 
+    /// Four owned columns as the mutable slices `nudge_box` takes.
+    fn cols<T>(w: &mut [Vec<T>; 4]) -> [&mut [T]; 4] {
+        let [a, b, c, d] = w;
+        [a.as_mut_slice(), b.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()]
+    }
+
     /// Every `Kernel` value, those this CPU cannot run included.
     fn every_kernel() -> Vec<Kernel> {
         #[allow(unused_mut)]
@@ -1851,10 +1857,6 @@ mod tests {
         let f = [0, 1, 2, 3].map(|_| (0..n).map(|_| lcg(&mut seed)).collect::<Vec<f64>>());
         let c = Cols::new(f);
         let norms = norms32(c.w());
-        fn cols<T>(w: &mut [Vec<T>; 4]) -> [&mut [T]; 4] {
-            let [a, b, c, d] = w;
-            [a.as_mut_slice(), b.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()]
-        }
         for k in Kernel::available() {
             for len in 1..=13 {
                 for stride in 0..=14 {
@@ -1911,10 +1913,6 @@ mod tests {
             let (mut w0, mut w1) = (c.f.clone(), c.f.clone());
             let (mut s0, mut s1) = (c.s.clone(), c.s.clone());
             let (mut n0, mut n1) = (norms.clone(), norms.clone());
-            fn cols<T>(w: &mut [Vec<T>; 4]) -> [&mut [T]; 4] {
-                let [a, b, c, d] = w;
-                [a.as_mut_slice(), b.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()]
-            }
             nudge_box(Kernel::Scalar, cols(&mut w0), cols(&mut s0), &mut n0, [0.1, -0.2, 0.3, 0.9], 0.25, 3, 20, 9, 11);
             nudge_box(k, cols(&mut w1), cols(&mut s1), &mut n1, [0.1, -0.2, 0.3, 0.9], 0.25, 3, 20, 9, 11);
             assert!(w0.iter().zip(&w1).all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())), "{}", k.name());

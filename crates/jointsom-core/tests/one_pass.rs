@@ -2,8 +2,10 @@
 //! search per sign (`Som::winner_two_pass`): bit-identical index, distance
 //! and sign on random, trained, tied, scaled and sign-symmetric maps.
 
-use jointsom_core::kernels::Kernel;
+use jointsom_core::index::TileIndex;
+use jointsom_core::kernels::{Kernel, Weights};
 use jointsom_core::quat::Quat;
+use jointsom_core::simd::Level;
 use jointsom_core::som::{train, Lattice, SignMode, Som, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use rand::{RngExt, SeedableRng};
@@ -70,6 +72,34 @@ fn maps() -> Vec<Som> {
     out
 }
 
+/// The tile index of `som` at every SIMD level against one exact search
+/// per sign: every answer bit for bit, and more than `1 / min_share` of
+/// the queries answered (the others fall back to the full search).
+fn check_index_levels(som: &Som, qs: &[Quat], min_share: usize, what: &str) {
+    let w = som.prototypes();
+    let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
+    let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
+    let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
+    for nearest in [false, true] {
+        let mode = if nearest { SignMode::Nearest } else { SignMode::Strict };
+        let want: Vec<_> = qs.iter().map(|&q| som.winner_two_pass(q, mode)).collect();
+        for level in Level::available() {
+            let mut answered = 0;
+            for (q, b) in qs.iter().zip(&want) {
+                if let Some((i, d, f)) = ix.winner_at(level, q.to_array(), nearest) {
+                    answered += 1;
+                    assert_eq!(
+                        (i as u32, d.to_bits(), f),
+                        (b.index, b.dist2.to_bits(), b.flipped),
+                        "{what} {level:?} nearest {nearest} q {q:?}"
+                    );
+                }
+            }
+            assert!(answered * min_share > qs.len(), "{what} {level:?} {nearest}: {answered} of {}", qs.len());
+        }
+    }
+}
+
 #[test]
 fn one_pass_equals_two_searches_on_every_map() {
     let mut rng = Pcg64Mcg::seed_from_u64(5);
@@ -81,8 +111,6 @@ fn one_pass_equals_two_searches_on_every_map() {
 
 #[test]
 fn the_tile_index_answers_trained_maps_and_agrees() {
-    use jointsom_core::index::TileIndex;
-    use jointsom_core::kernels::Weights;
     let data = spiral_cap(3000, 90f64.to_radians());
     let (som, _) = train(&SomParams::default(), &data, 1, &mut |_| true).unwrap();
     let p = som.prototypes();
@@ -112,8 +140,6 @@ fn the_tile_index_answers_trained_maps_and_agrees() {
 fn the_tile_index_answers_maps_with_padded_tiles() {
     // 50 x 50 gives 13 x 13 = 169 tiles, padded to 176: padding must not
     // poison the nearest-sign pass (it once made every query fall back).
-    use jointsom_core::index::TileIndex;
-    use jointsom_core::kernels::Weights;
     let data = spiral_cap(3000, 90f64.to_radians());
     let p = SomParams { lattice: Lattice::grid(50, 50), max_epochs: 60, ..SomParams::default() };
     let (som, _) = train(&p, &data, 1, &mut |_| true).unwrap();
@@ -134,36 +160,14 @@ fn the_tile_index_answers_maps_with_padded_tiles() {
 
 #[test]
 fn every_simd_level_of_the_tile_index_gives_the_same_answers() {
-    use jointsom_core::index::TileIndex;
-    use jointsom_core::kernels::Weights;
-    use jointsom_core::simd::Level;
     let mut rng = Pcg64Mcg::seed_from_u64(13);
     // Trained maps: 30 x 30, 50 x 50 (169 tiles, padded) and 3-D.
     for (lattice, epochs) in [(Lattice::grid(30, 30), 40), (Lattice::grid(50, 50), 60), (Lattice::cube(10, 10, 9), 40)] {
         let data = spiral_cap(3000, 90f64.to_radians());
         let p = SomParams { lattice, max_epochs: epochs, ..SomParams::default() };
         let (som, _) = train(&p, &data, 2, &mut |_| true).unwrap();
-        let w = som.prototypes();
-        let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
-        let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
-        let ix = TileIndex::build(som.lattice(), Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
-        let qs = queries(&mut rng, &w);
-        // Each level answers most queries (the others fall back to the
-        // full search), and every answer is the exact winner, bit for bit.
-        for nearest in [false, true] {
-            let mode = if nearest { SignMode::Nearest } else { SignMode::Strict };
-            let want: Vec<_> = qs.iter().map(|&q| som.winner_two_pass(q, mode)).collect();
-            for level in Level::available() {
-                let mut answered = 0;
-                for (q, b) in qs.iter().zip(&want) {
-                    if let Some((i, d, f)) = ix.winner_at(level, q.to_array(), nearest) {
-                        answered += 1;
-                        assert_eq!((i as u32, d.to_bits(), f), (b.index, b.dist2.to_bits(), b.flipped), "{level:?} {nearest}");
-                    }
-                }
-                assert!(answered * 2 > qs.len(), "{level:?} {nearest}: {answered} of {}", qs.len());
-            }
-        }
+        let qs = queries(&mut rng, &som.prototypes());
+        check_index_levels(&som, &qs, 2, &format!("{lattice:?}"));
     }
 }
 
@@ -192,9 +196,6 @@ fn the_tile_index_keeps_the_lowest_index_of_exact_ties_on_3d_maps() {
     // index where cubes are cut by the tile's edges (odd sides, one-layer
     // tiles). Nodes copy a near node's weight (along one axis, at random,
     // or across cubes), and the queries sit exactly on the copied weights.
-    use jointsom_core::index::TileIndex;
-    use jointsom_core::kernels::Weights;
-    use jointsom_core::simd::Level;
     let data = spiral_cap(3000, 90f64.to_radians());
     let mut rng = Pcg64Mcg::seed_from_u64(17);
     for lattice in [Lattice::cube(10, 10, 9), Lattice::cube(12, 12, 12), Lattice::cube(7, 9, 5)] {
@@ -229,29 +230,9 @@ fn the_tile_index_keeps_the_lowest_index_of_exact_ties_on_3d_maps() {
                 }
             }
             let som = Som::from_prototypes(lattice, &w).unwrap();
-            let col = |f: fn(&Quat) -> f64| w.iter().map(f).collect::<Vec<f64>>();
-            let (x, y, z, ww) = (col(|q| q.x), col(|q| q.y), col(|q| q.z), col(|q| q.w));
-            let ix = TileIndex::build(lattice, Weights { x: &x, y: &y, z: &z, w: &ww }, som.len()).unwrap();
             let mut qs: Vec<Quat> = w.iter().step_by(3).copied().collect();
             qs.extend(w.iter().step_by(7).map(|q| Quat::from_xyzw(q.x + 1e-3 * rng.random_range(-0.5..0.5), q.y, q.z, q.w)));
-            for nearest in [false, true] {
-                let mode = if nearest { SignMode::Nearest } else { SignMode::Strict };
-                let want: Vec<_> = qs.iter().map(|&q| som.winner_two_pass(q, mode)).collect();
-                for level in Level::available() {
-                    let mut answered = 0;
-                    for (q, b) in qs.iter().zip(&want) {
-                        if let Some((i, d, f)) = ix.winner_at(level, q.to_array(), nearest) {
-                            answered += 1;
-                            assert_eq!(
-                                (i as u32, d.to_bits(), f),
-                                (b.index, b.dist2.to_bits(), b.flipped),
-                                "{lattice:?} axis {axis} {level:?} nearest {nearest} q {q:?}"
-                            );
-                        }
-                    }
-                    assert!(answered * 4 > qs.len(), "{lattice:?} {level:?} {nearest}: {answered} of {}", qs.len());
-                }
-            }
+            check_index_levels(&som, &qs, 4, &format!("{lattice:?} axis {axis}"));
         }
     }
 }

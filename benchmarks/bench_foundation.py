@@ -209,7 +209,10 @@ def numpy_epoch(W, data, order, dist2):
         i = int(dist2(W - x).argmin())
         r, c = divmod(i, COLS)
         box = W3[max(r - RADIUS, 0) : r + RADIUS + 1, max(c - RADIUS, 0) : c + RADIUS + 1]
-        box += LR * (x - box)
+        if LR == 1.0:
+            box[...] = x  # the documented exact copy at lr = 1 (as ours)
+        else:
+            box += LR * (x - box)
         winners[p] = i
     return winners
 

@@ -102,10 +102,14 @@ def numba_trainer():
                 for r in range(max(r0 - radius, 0), min(r0 + radius, rows - 1) + 1):
                     for c in range(max(c0 - radius, 0), min(c0 + radius, cols - 1) + 1):
                         j = r * cols + c
-                        W[j, 0] += lr * (x0 - W[j, 0])
-                        W[j, 1] += lr * (x1 - W[j, 1])
-                        W[j, 2] += lr * (x2 - W[j, 2])
-                        W[j, 3] += lr * (x3 - W[j, 3])
+                        if lr == 1.0:
+                            # The documented exact copy at lr = 1 (as ours).
+                            W[j, 0], W[j, 1], W[j, 2], W[j, 3] = x0, x1, x2, x3
+                        else:
+                            W[j, 0] += lr * (x0 - W[j, 0])
+                            W[j, 1] += lr * (x1 - W[j, 1])
+                            W[j, 2] += lr * (x2 - W[j, 2])
+                            W[j, 3] += lr * (x3 - W[j, 3])
                 if winners[p] != bi:
                     changed += 1
                 winners[p] = bi

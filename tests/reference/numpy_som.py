@@ -28,7 +28,10 @@ def train_numpy(data, rows, cols, init, orders, *, lr=(1.0, 0.5, 10, 0.02), radi
             win = int(np.argmin(d))  # first minimum: ties go to the lowest index
             cur[p] = win
             near = (np.abs(grid_r - grid_r[win]) <= rad) & (np.abs(grid_c - grid_c[win]) <= rad)
-            w[near] += a * (x - w[near])
+            if a == 1.0:
+                w[near] = x  # lr = 1 is an exact copy (w + (x - w) can miss x by an ulp)
+            else:
+                w[near] += a * (x - w[near])
         epochs = t + 1
         # Converged: no winner changed, with the neighbourhood at its final
         # size (the radius schedule's floor, or its constant value), both

@@ -289,7 +289,8 @@ pub fn argmin_sq_dist_screened_ties(kernel: Kernel, w: Weights<'_>, s: Option<We
 
 /// Moves a box of nodes towards `x` by `lr`: for each of `rows` runs of
 /// `len` nodes starting at `start + r * stride`, and each of the four
-/// columns, `w[i] += lr * (x_c - w[i])` and `f[i] = w[i] as f32`; then
+/// columns, `w[i] += lr * (x_c - w[i])` (at `lr = 1`, `w[i] = x_c`
+/// exactly) and `f[i] = w[i] as f32`; then
 /// `norms[i]` becomes the squared norm of the f32 copies in f32 arithmetic
 /// (see [`Norms32`] for what it promises). The weights' arithmetic is the
 /// scalar one lane by lane (no fused multiply-add), so every kernel leaves
@@ -321,6 +322,11 @@ pub fn nudge_box(
     }
     let last = (rows - 1).checked_mul(stride).and_then(|v| v.checked_add(start)).and_then(|v| v.checked_add(len));
     assert!(last.is_some_and(|e| e <= n), "the box reaches past the columns");
+    if lr == 1.0 {
+        // An exact copy: `w + (x - w)` can miss x by an ulp.
+        copy_box(w, f, norms, x, start, stride, rows, len);
+        return;
+    }
     match kernel.runnable() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `runnable()` keeps these only where AVX-512F is present;
@@ -330,6 +336,21 @@ pub fn nudge_box(
         // SAFETY: as above, for AVX2.
         Kernel::Avx2 | Kernel::Avx2F32 => unsafe { nudge_box_avx2(w, f, norms, x, lr, start, stride, rows, len) },
         _ => nudge_box_plain(w, f, norms, x, lr, start, stride, rows, len),
+    }
+}
+
+/// [`nudge_box`] at learning rate 1: the box becomes `x` (checked arguments).
+#[allow(clippy::too_many_arguments)]
+fn copy_box(w: [&mut [f64]; 4], f: [&mut [f32]; 4], norms: &mut [f32], x: [f64; 4], start: usize, stride: usize, rows: usize, len: usize) {
+    let x32 = x.map(|c| c as f32);
+    let sq = norm32(x32);
+    for r in 0..rows {
+        let o = start + r * stride;
+        for c in 0..4 {
+            w[c][o..o + len].fill(x[c]);
+            f[c][o..o + len].fill(x32[c]);
+        }
+        norms[o..o + len].fill(sq);
     }
 }
 
@@ -2229,7 +2250,7 @@ mod tests {
                     for (c, col) in want.iter_mut().enumerate() {
                         for r in 0..rows {
                             for v in &mut col[start + r * stride..start + r * stride + len] {
-                                *v += lr * (x[c] - *v);
+                                *v = if lr == 1.0 { x[c] } else { *v + lr * (x[c] - *v) };
                             }
                         }
                     }

@@ -10,7 +10,9 @@
 //! * the winner is the node with the smallest squared Euclidean distance
 //!   (ties: the lowest index);
 //! * every node whose Chebyshev lattice distance to the winner is at most
-//!   `floor(radius)` moves `w += lr * (x - w)`;
+//!   `floor(radius)` moves `w += lr * (x - w)`; at `lr = 1` it becomes `x`
+//!   exactly (the formula's rounding can miss `x` by an ulp; see the
+//!   `copies` module for how such epochs run);
 //! * `lr` and `radius` follow the stepped [`Schedule`];
 //! * training stops after an epoch `t >= 1` in which no pattern's winner
 //!   differs from the previous epoch (converged; at most `tol * n` of them
@@ -32,6 +34,8 @@ use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
+
+mod copies;
 
 /// The shape of the map: `rows x cols x layers` nodes (layers = 1: 2-D).
 ///
@@ -724,14 +728,18 @@ impl Som {
         // 1e9 presentations; it does not depend on the winner, so it stays
         // off the search's critical path.
         debug_assert!((0.0..=1.0).contains(&lr));
-        let xm = x.x.abs().max(x.y.abs()).max(x.z.abs().max(x.w.abs()));
-        self.max_abs = self.max_abs.max(xm) * (1.0 + 4.0 * f64::EPSILON);
+        self.raise_max_abs(x);
         let Some(b) = boxes.get(win) else {
-            // Winner only (most epochs).
-            self.wx[win] += lr * (x.x - self.wx[win]);
-            self.wy[win] += lr * (x.y - self.wy[win]);
-            self.wz[win] += lr * (x.z - self.wz[win]);
-            self.ww[win] += lr * (x.w - self.ww[win]);
+            // Winner only (most epochs). At lr = 1 the node becomes x
+            // exactly (`w + (x - w)` can miss it by an ulp).
+            if lr == 1.0 {
+                (self.wx[win], self.wy[win], self.wz[win], self.ww[win]) = (x.x, x.y, x.z, x.w);
+            } else {
+                self.wx[win] += lr * (x.x - self.wx[win]);
+                self.wy[win] += lr * (x.y - self.wy[win]);
+                self.wz[win] += lr * (x.z - self.wz[win]);
+                self.ww[win] += lr * (x.w - self.ww[win]);
+            }
             (self.fx[win], self.fy[win]) = (self.wx[win] as f32, self.wy[win] as f32);
             (self.fz[win], self.fw[win]) = (self.wz[win] as f32, self.ww[win] as f32);
             self.sq32[win] = norm32([self.fx[win], self.fy[win], self.fz[win], self.fw[win]]);
@@ -745,6 +753,33 @@ impl Som {
             nudge_box(self.kernel, w, f, &mut self.sq32, x.to_array(), lr, start, self.lattice.cols, b.rows as usize, b.cols as usize);
         }
         win
+    }
+
+    /// Keeps `max_abs` a bound after a presentation of `x` (see `present`).
+    #[inline]
+    fn raise_max_abs(&mut self, x: Quat) {
+        let xm = x.x.abs().max(x.y.abs()).max(x.z.abs().max(x.w.abs()));
+        self.max_abs = self.max_abs.max(xm) * (1.0 + 4.0 * f64::EPSILON);
+    }
+
+    /// The map as slots of copies, for epochs at learning rate 1
+    /// ([`copies`]).
+    fn copies(&self) -> copies::Copies {
+        let n = self.n;
+        copies::Copies::new(self.lattice, [&self.wx[..n], &self.wy[..n], &self.wz[..n], &self.ww[..n]], self.kernel)
+    }
+
+    /// Writes the weights back from `c` (with their f32 copies and norms).
+    fn set_from_copies(&mut self, c: &copies::Copies) {
+        self.norms = std::sync::OnceLock::new();
+        self.tiles = std::sync::OnceLock::new();
+        self.units = std::sync::OnceLock::new();
+        for i in 0..self.n {
+            let [x, y, z, w] = c.weights(i);
+            (self.wx[i], self.wy[i], self.wz[i], self.ww[i]) = (x, y, z, w);
+            (self.fx[i], self.fy[i], self.fz[i], self.fw[i]) = (x as f32, y as f32, z as f32, w as f32);
+            self.sq32[i] = norm32([self.fx[i], self.fy[i], self.fz[i], self.fw[i]]);
+        }
     }
 }
 
@@ -839,6 +874,8 @@ pub fn train_with_kernel(
     let mut summary = TrainSummary { n_epochs: 0, converged: false, changed_last: n, winners: Vec::new() };
 
     let mut boxes: (usize, Vec<NodeBox>) = (0, Vec::new());
+    // The map as copies, kept across consecutive epochs at lr = 1.
+    let mut kept: Option<copies::Copies> = None;
     for t in 0..params.max_epochs {
         let lr = params.schedule.learning_rate(t);
         let radius = params.schedule.neighbourhood(t);
@@ -851,13 +888,32 @@ pub fn train_with_kernel(
         // reads the data at random (from L2 or memory), and a load issued
         // at the start of a presentation is there when the next begins.
         let mut next = data[order[0] as usize];
-        for (k, &p) in order.iter().enumerate() {
-            let p = p as usize;
-            let x = next;
-            next = data[order[(k + 1).min(n - 1)] as usize];
-            let win = som.present(x, lr, &boxes.1) as u32;
-            changed += usize::from(winners[p] != win);
-            winners[p] = win;
+        if lr == 1.0 && radius > 0 {
+            // Whole boxes become copies of the patterns: the map is kept as
+            // its few distinct vectors for the epoch (same winners and
+            // weights, see `copies`). The weights are written back after
+            // every epoch, and the copies kept for the next.
+            let c = kept.get_or_insert_with(|| som.copies());
+            for (k, &p) in order.iter().enumerate() {
+                let p = p as usize;
+                let x = next;
+                next = data[order[(k + 1).min(n - 1)] as usize];
+                som.raise_max_abs(x);
+                let win = c.present(x.to_array(), &boxes.1) as u32;
+                changed += usize::from(winners[p] != win);
+                winners[p] = win;
+            }
+            som.set_from_copies(c);
+        } else {
+            kept = None;
+            for (k, &p) in order.iter().enumerate() {
+                let p = p as usize;
+                let x = next;
+                next = data[order[(k + 1).min(n - 1)] as usize];
+                let win = som.present(x, lr, &boxes.1) as u32;
+                changed += usize::from(winners[p] != win);
+                winners[p] = win;
+            }
         }
         summary.n_epochs = t + 1;
         summary.changed_last = changed;

@@ -703,10 +703,15 @@ fn reference_train(params: &SomParams, data: &[Quat], seed: u64) -> (Vec<Quat>, 
             }
             for (i, wi) in w.iter_mut().enumerate() {
                 if l.chebyshev(i, win) <= radius {
-                    wi.x += lr * (x.x - wi.x);
-                    wi.y += lr * (x.y - wi.y);
-                    wi.z += lr * (x.z - wi.z);
-                    wi.w += lr * (x.w - wi.w);
+                    if lr == 1.0 {
+                        // The documented exact copy at lr = 1.
+                        *wi = x;
+                    } else {
+                        wi.x += lr * (x.x - wi.x);
+                        wi.y += lr * (x.y - wi.y);
+                        wi.z += lr * (x.z - wi.z);
+                        wi.w += lr * (x.w - wi.w);
+                    }
                 }
             }
             changed += usize::from(winners[p as usize] != win as u32);
@@ -816,5 +821,62 @@ fn som_results_do_not_depend_on_thread_count() {
         assert_eq!(one.3, other.3, "nearest winners differ with {threads} threads");
         assert_eq!(one.4, other.4, "quantization error differs with {threads} threads");
         assert_eq!(one.5, other.5, "topographic error differs with {threads} threads");
+    }
+}
+
+/// Epochs at learning rate 1 with a neighbourhood run on the map's distinct
+/// vectors (`som::copies`): bit-identical to the reference replay, for every
+/// kernel (the scalar one runs that module's plain loops), on 2-D and 3-D
+/// lattices whose box rows are shorter than 4, 4 to 7, 8 to 16 and longer,
+/// over enough presentations for the sweeps (every 32) and the compaction
+/// of the random initial vectors, with data full of exact duplicates (so
+/// that distinct slots tie exactly and the lowest node must win), and
+/// through the switch to `lr < 1` (the weights written back).
+#[test]
+fn learning_rate_one_epochs_match_the_reference_protocol() {
+    use jointsom_core::kernels::Kernel;
+    use jointsom_core::som::train_with_kernel;
+    let mut s = 0x9e37_79b9_7f4a_7c15u64;
+    let mut unit = || {
+        let mut c = [0.0; 4];
+        for v in &mut c {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            *v = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        }
+        Quat::from_xyzw(c[0], c[1], c[2], c[3]).try_normalize().unwrap()
+    };
+    let distinct: Vec<Quat> = (0..120).map(|_| unit()).collect();
+    // 400 patterns drawn from 120 distinct ones.
+    let data: Vec<Quat> = (0..400).map(|i| distinct[(i * 37 + i / 7) % distinct.len()]).collect();
+    for (lattice, radius) in [
+        (Lattice::grid(30, 30), 4.0),
+        (Lattice::grid(12, 15), 2.0),
+        (Lattice::grid(20, 40), 9.0),
+        (Lattice::grid(9, 3), 1.0),
+        (Lattice::cube(7, 6, 5), 1.0),
+        (Lattice::cube(10, 10, 9), 3.0),
+    ] {
+        for lr_epochs in [3usize, 1] {
+            let schedule = Schedule {
+                lr_initial: 1.0,
+                lr_min: 0.02,
+                lr_factor: 0.5,
+                lr_period: lr_epochs,
+                radius_initial: radius,
+                radius_min: 0.0,
+                radius_factor: 0.5,
+                radius_period: lr_epochs,
+            };
+            let params = SomParams { lattice, schedule, max_epochs: lr_epochs + 1, init_range: 0.1, tol: 0.0 };
+            let (w, epochs, converged, winners) = reference_train(&params, &data, 5);
+            let w: Vec<[u64; 4]> = w.into_iter().map(bits).collect();
+            for kernel in Kernel::available() {
+                let what = format!("{lattice:?}, radius {radius}, {lr_epochs} epochs at lr 1, kernel {}", kernel.name());
+                let (som, summary) = train_with_kernel(&params, &data, 5, kernel, &mut |_| true).unwrap();
+                assert_eq!(proto_bits(&som), w, "{what}: prototypes");
+                assert_eq!((summary.n_epochs, summary.converged), (epochs, converged), "{what}");
+                assert_eq!(summary.winners, winners, "{what}: winners");
+            }
+        }
     }
 }

@@ -79,8 +79,9 @@ class QuaternionSOM:
         at epoch ``t`` (paper: 1.0, 0.02, 0.5, 10).
     radius_initial, radius_min, radius_factor, radius_period : float, float, float, int
         Neighbourhood radius, same form; nodes within Chebyshev lattice
-        distance ``floor(radius)`` of the winner move (paper: 4, 0, 0.5, 10,
-        i.e. 4, 2, 1, then the winner only).
+        distance ``floor(radius)`` of the winner move ``w += lr * (x - w)``
+        (paper: 4, 0, 0.5, 10, i.e. 4, 2, 1, then the winner only); at
+        ``lr = 1`` they become ``x`` exactly.
     max_epochs : int
         Stop here if not converged (paper: 10,000).
     tol : float

@@ -855,6 +855,9 @@ fn learning_rate_one_epochs_match_the_reference_protocol() {
         (Lattice::grid(9, 3), 1.0),
         (Lattice::cube(7, 6, 5), 1.0),
         (Lattice::cube(10, 10, 9), 3.0),
+        (Lattice::grid(1, 1), 2.0),
+        (Lattice::grid(1, 7), 1.0),
+        (Lattice::cube(2, 1, 3), 1.0),
     ] {
         for lr_epochs in [3usize, 1] {
             let schedule = Schedule {

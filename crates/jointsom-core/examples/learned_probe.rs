@@ -142,6 +142,16 @@ fn main() {
                 e = e.min(t.elapsed().as_secs_f64());
             }
             println!("  map_coherent of nothing: {:.0} ns per query", e / set.len() as f64 * 1e9);
+            // A checksum of the batch's answers (hints passed from query
+            // to query), position-weighted so that repeated queries do not
+            // cancel, to compare builds.
+            let mut hash = 0u64;
+            for (i, c) in jointsom_core::parallel::install(|| lc.correct_all(set)).iter().enumerate() {
+                for v in c.to_array() {
+                    hash = hash.rotate_left(7) ^ v.to_bits().wrapping_mul(2 * i as u64 + 1);
+                }
+            }
+            println!("  {name}: correct_all answers {hash:016x}");
             println!(
                 "  {name}: is_valid_all {:.0} ns, correct_all {:.0} ns per query, {} thread(s)",
                 b.0 / set.len() as f64 * 1e9,

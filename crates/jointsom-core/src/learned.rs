@@ -1025,12 +1025,35 @@ struct Hint {
     /// later queries are; `far_len` 0 when there is none.
     far: [u32; 16],
     far_len: usize,
+    /// Which floor the 3-D far scans start from ([`FarPick`]).
+    far_pick: FarPick,
 }
 
 impl Default for Hint {
     fn default() -> Self {
-        Hint { sample: u32::MAX, corral: [0; CORRAL], corral_len: 0, far: [0; 16], far_len: 0 }
+        Hint { sample: u32::MAX, corral: [0; CORRAL], corral_len: 0, far: [0; 16], far_len: 0, far_pick: FarPick::default() }
     }
+}
+
+/// How a far query's box scan on a 3-D lattice gets its first floor (speed
+/// only: either floor gives the same `k` nearest). Every
+/// [`FarPick::PERIOD`]-th far query computes both floors, that of the
+/// winner's neighbourhood ([`LearnedConstraint::far_seed_avx2`]) and that
+/// of the previous far query's nearest
+/// ([`LearnedConstraint::raise_far_floor`]), and notes which was higher;
+/// the queries in between compute only that one (the other when it does
+/// not apply). Which is higher depends on the map: on the benchmark's CMU
+/// arm map the neighbourhood's, in 96% of the far frames; on another seed's
+/// map the seed's, in all of them, where the neighbourhood floor left the
+/// scan keying most of the box.
+#[derive(Clone, Copy, Debug, Default)]
+struct FarPick {
+    seed_higher: bool,
+    since: u8,
+}
+
+impl FarPick {
+    const PERIOD: u8 = 8;
 }
 
 /// What [`LearnedConstraint::test`] found. (The invalid variant carries a
@@ -2715,7 +2738,7 @@ impl LearnedConstraint {
     /// alternating in one process: 4.2 -> 3.2 us at 200,000 cone samples on
     /// 30 x 30, 1.1 -> 0.99 us at 20,000, 2.7 -> 2.2 us on the swing + twist
     /// probe with `k = 32`; about the same on the CMU arm model).
-    fn nearest_far(&self, q: Quat, win: usize, seed: &[u32]) -> Nearest {
+    fn nearest_far(&self, q: Quat, win: usize, seed: &[u32], pick: &mut FarPick) -> Nearest {
         #[cfg(target_arch = "x86_64")]
         if self.simd == Level::Avx512 && self.params.k <= 16 && self.som.lattice().layers == 1 {
             let mut out = Nearest::new();
@@ -2745,7 +2768,7 @@ impl LearnedConstraint {
             let mut out = Nearest::new();
             // SAFETY: AVX2 and FMA were detected (`simd`).
             unsafe {
-                self.far_seed_avx2(q, win, &mut out);
+                self.far_floors(q, win, seed, pick, &mut out, |c, q, win, out| c.far_seed_avx2(q, win, out));
                 self.scan_box_avx2(q, win, None, &mut out);
             }
             debug_assert!(out.index[..out.len].iter().all(|&j| j != SEED));
@@ -2756,7 +2779,7 @@ impl LearnedConstraint {
             let mut out = Nearest::new();
             // SAFETY: AVX-512F was detected (`simd`).
             unsafe {
-                self.far_seed_avx512(q, win, &mut out);
+                self.far_floors(q, win, seed, pick, &mut out, |c, q, win, out| c.far_seed_avx512(q, win, out));
                 self.scan_box_avx512(q, win, None, &mut out);
             }
             debug_assert!(out.index[..out.len].iter().all(|&j| j != SEED));
@@ -2907,6 +2930,89 @@ impl LearnedConstraint {
         }
     }
 
+    /// Raises the floor that [`Self::far_seed_avx2`] (or `_avx512`) left
+    /// in `out` (fresh, or `k` placeholders) to the smallest `|q.s|` of
+    /// `seed`, the previous far query's `k` nearest (distinct samples),
+    /// when every one of them is a candidate of `q` (in `win`'s reach box)
+    /// and that floor is higher: `k` distinct candidates are then at or
+    /// above it, so it bounds the `k`-th largest `|q.s|` from below as the
+    /// neighbourhood's floor does, and the scan finds the same `k` nearest
+    /// in the same order (the placeholders leave in the same way). The
+    /// keys' arithmetic is the scans' (`abs_dots_avx2`, and the AVX-512
+    /// keys): a floor equal to a candidate's key keeps that candidate.
+    /// Consecutive far queries of a Morton-ordered batch (a recording's
+    /// frames outside another joint's range) share most of their nearest
+    /// samples, and far from the data the neighbourhood's floor is loose:
+    /// the 3-D box scan then keys most of its 700-odd nodes' samples.
+    /// The first floor of a far query's box scan into `out` (fresh): the
+    /// neighbourhood's (`near`), the seed's, or the higher of the two, as
+    /// `pick` says (and updates).
+    ///
+    /// # Safety
+    /// `near`'s instruction set.
+    #[inline(always)]
+    unsafe fn far_floors(
+        &self,
+        q: Quat,
+        win: usize,
+        seed: &[u32],
+        pick: &mut FarPick,
+        out: &mut Nearest,
+        near: impl Fn(&Self, Quat, usize, &mut Nearest),
+    ) {
+        if pick.since == 0 {
+            near(self, q, win, out);
+            pick.seed_higher = self.raise_far_floor(q, win, seed, out);
+        } else if pick.seed_higher {
+            if !self.raise_far_floor(q, win, seed, out) {
+                near(self, q, win, out);
+            }
+        } else {
+            near(self, q, win, out);
+            if out.len == 0 {
+                self.raise_far_floor(q, win, seed, out);
+            }
+        }
+        pick.since = (pick.since + 1) % FarPick::PERIOD;
+    }
+
+    /// (`true` when it raised the floor or set one.)
+    fn raise_far_floor(&self, q: Quat, win: usize, seed: &[u32], out: &mut Nearest) -> bool {
+        let k = self.params.k.min(K_MAX);
+        let placeholders = out.len == k && out.index[..k].iter().all(|&j| j == SEED);
+        if k == 0 || seed.len() != k || self.coord.is_empty() || !(out.len == 0 || placeholders) {
+            return false;
+        }
+        debug_assert!(seed.iter().enumerate().all(|(i, a)| !seed[..i].contains(a)), "seed samples repeat");
+        let Some(floor) = self.seed_floor(q, win, seed) else {
+            return false;
+        };
+        if placeholders && -floor >= out.keys[0] {
+            return false;
+        }
+        out.keys[..k].fill(-floor);
+        out.index[..k].fill(SEED);
+        out.len = k;
+        true
+    }
+
+    /// The smallest `|q.s|` of `seed` (with the scans' key arithmetic),
+    /// or `None` unless every one of them is a candidate of `q` (a sample
+    /// of `win`'s reach box).
+    fn seed_floor(&self, q: Quat, win: usize, seed: &[u32]) -> Option<f64> {
+        let (r0, c0, l0) = self.som.lattice().coords(win);
+        let wc = (r0 | c0 << 10 | l0 << 20) as u32;
+        let mut floor = f64::INFINITY;
+        for &j in seed {
+            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
+                return None;
+            }
+            let s = self.samples[j as usize];
+            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
+        }
+        Some(floor)
+    }
+
     /// What the seeded far scans share: `None` unless `seed` is `k <= 16`
     /// candidates of `q` on a 2-D lattice whose reach box holds at most
     /// [`FAR_MAX`] samples in at most 64 columns; else the floor `L` (the
@@ -2918,16 +3024,8 @@ impl LearnedConstraint {
         if k == 0 || k > 16 || seed.len() != k || l.layers != 1 || !self.nodes.prune || self.coord.is_empty() {
             return None;
         }
+        let floor = self.seed_floor(q, win, seed)?;
         let (r0, c0, _) = l.coords(win);
-        let wc = (r0 | c0 << 10) as u32;
-        let mut floor = f64::INFINITY;
-        for &j in seed {
-            if j as usize >= self.samples.len() || !self.in_box(j, wc) {
-                return None;
-            }
-            let s = self.samples[j as usize];
-            floor = floor.min((((q.x * s.x + q.y * s.y) + q.z * s.z) + q.w * s.w).abs());
-        }
         let reach = self.params.reach;
         let (ca, cb) = (c0.saturating_sub(reach), (c0 + reach).min(l.cols - 1));
         let (ra, rb) = (r0.saturating_sub(reach), (r0 + reach).min(l.rows - 1));
@@ -3813,9 +3911,9 @@ impl LearnedConstraint {
         }
         let mut next = Hint::default();
         let t = self.test_searched(q, &mut next);
-        let far = (hint.far, hint.far_len);
+        let far = (hint.far, hint.far_len, hint.far_pick);
         *hint = if matches!(t, Test::Valid) { next } else { Hint::default() };
-        (hint.far, hint.far_len) = far;
+        (hint.far, hint.far_len, hint.far_pick) = far;
         t
     }
 
@@ -3946,7 +4044,7 @@ impl LearnedConstraint {
                 (n, o)
             }
             (_, None) => {
-                let n = self.nearest_far(q, win, &hint.far[..hint.far_len]);
+                let n = self.nearest_far(q, win, &hint.far[..hint.far_len], &mut hint.far_pick);
                 hint.far_len = n.len.min(16);
                 hint.far[..hint.far_len].copy_from_slice(&n.index[..hint.far_len]);
                 let o = with_corral(&n);
@@ -4332,22 +4430,36 @@ mod tests {
         // hint then follows the input), near the data and anywhere: the
         // same validity and corrections, bit for bit, as one at a time
         // (which use no hint).
-        let data = cone_data(3000, 1.0);
-        let c = fitted(LearnedParams::default(), &data, Lattice::grid(16, 16));
-        let mut qs = random_quats(6000, 61);
-        qs.extend(random_quats(6000, 62).iter().zip(data.iter().cycle()).map(|(r, &s)| {
-            let d = s.rotate(Vec3::X);
-            Quat::shortest_arc(Vec3::X, (d + Vec3::new(r.x, r.y, r.z).scale(2.0 * c.h)).try_normalize().unwrap())
-        }));
-        let mut sorted = qs.clone();
-        sorted.sort_by_key(crate::batch::morton_key);
-        for set in [&qs, &sorted] {
-            let valid: Vec<bool> = set.iter().map(|&q| c.is_valid(q)).collect();
-            assert!(valid.iter().filter(|&&v| v).count() > 3000);
-            assert_eq!(c.is_valid_all(set), valid);
-            let bits = |q: Quat| q.to_array().map(f64::to_bits);
-            let fixed: Vec<[u64; 4]> = set.iter().map(|&q| bits(c.correct(q))).collect();
-            assert_eq!(c.correct_all(set).into_iter().map(bits).collect::<Vec<_>>(), fixed);
+        // On a 2-D lattice (twist-free data) and a 3-D one (data with
+        // twist: the tiled box scan, whose far queries are seeded by the
+        // previous far query's nearest), at every vector level.
+        let flat = cone_data(3000, 1.0);
+        let twisted: Vec<Quat> = cone_data(3000, 1.0)
+            .into_iter()
+            .enumerate()
+            .map(|(i, q)| q * Quat::from_axis_angle(Vec3::X, 1.2 * ((i as f64 * 0.618_033_988_749_895).fract() - 0.5)))
+            .collect();
+        for (data, lattice) in [(flat, Lattice::grid(16, 16)), (twisted, Lattice::cube(8, 8, 6))] {
+            let fit = fitted(LearnedParams::default(), &data, lattice);
+            let mut qs = random_quats(6000, 61);
+            qs.extend(random_quats(6000, 62).iter().zip(data.iter().cycle()).map(|(r, &s)| {
+                let d = s.rotate(Vec3::X);
+                let swing = Quat::shortest_arc(Vec3::X, (d + Vec3::new(r.x, r.y, r.z).scale(2.0 * fit.h)).try_normalize().unwrap());
+                // (The sample's twist kept: near the data.)
+                swing * Quat::shortest_arc(Vec3::X, d).conjugate() * s
+            }));
+            let mut sorted = qs.clone();
+            sorted.sort_by_key(crate::batch::morton_key);
+            for c in at_every_level(&fit) {
+                for set in [&qs, &sorted] {
+                    let valid: Vec<bool> = set.iter().map(|&q| c.is_valid(q)).collect();
+                    assert!(valid.iter().filter(|&&v| v).count() > 2000, "{lattice:?}");
+                    assert_eq!(c.is_valid_all(set), valid);
+                    let bits = |q: Quat| q.to_array().map(f64::to_bits);
+                    let fixed: Vec<[u64; 4]> = set.iter().map(|&q| bits(c.correct(q))).collect();
+                    assert_eq!(c.correct_all(set).into_iter().map(bits).collect::<Vec<_>>(), fixed, "{lattice:?} {:?}", c.simd);
+                }
+            }
         }
     }
 
@@ -4552,10 +4664,13 @@ mod tests {
                             let cand = c.candidates(q);
                             let own: Vec<u32> = want.iter().rev().map(|p| p.1).collect();
                             let loose: Vec<u32> = cand[cand.len().saturating_sub(k)..].to_vec();
+                            // Each floor alone and both (`FarPick`).
                             for seed in [&[][..], &prev_far[..], &own[..], &loose[..]] {
-                                let got = c.nearest_far(q, win, seed);
-                                let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
-                                assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {:?} seed {seed:?}", c.simd);
+                                for (seed_higher, since) in [(false, 0), (true, 1), (false, 1)] {
+                                    let got = c.nearest_far(q, win, seed, &mut FarPick { seed_higher, since });
+                                    let got: Vec<(u64, u32)> = (0..got.len).map(|t| (got.keys[t].to_bits(), got.index[t])).collect();
+                                    assert_eq!(got, want, "far: k {k} lattice {lattice:?} query {i} simd {:?} seed {seed:?}", c.simd);
+                                }
                             }
                             #[cfg(target_arch = "x86_64")]
                             if c.simd != Level::Portable {

@@ -253,7 +253,12 @@ class LearnedConstraint:
         the nearest point of the learned region, on its boundary (to within
         ``1e-3 * h_`` inside it; ``mode="paper"``: the winning prototype
         instead). Scalar-last ``(x, y, z, w)`` in and out unless
-        ``scalar_first``."""
+        ``scalar_first``.
+
+        A known limit: rarely (0 to 4 of about 2000 invalid cone queries per
+        trained map) a long step lands past a boundary that its path
+        crossed earlier, up to about ``0.7 * h_`` deeper: the answer is
+        valid, but not the nearest valid point."""
         inner = self._fitted()
         if self.mode == "paper":
             return self.som_.correct(q, scalar_first=scalar_first)

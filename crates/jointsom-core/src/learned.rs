@@ -4017,7 +4017,10 @@ impl LearnedConstraint {
     /// bit); otherwise moved onto the inflated local hull (to within
     /// `OVERSHOOT * h = 1e-3 h` inside it), repeatedly, in the hemisphere of
     /// `q`. If the steps do not reach the region, the
-    /// nearest training sample is returned (always valid data).
+    /// nearest training sample is returned (always valid data). A known
+    /// limit: rarely (0 to 4 of about 2000 invalid cone queries per trained
+    /// map) a long step lands past a boundary its path crossed earlier, up
+    /// to about `0.7 h` deeper: valid, but not the nearest point.
     pub fn correct(&self, q: Quat) -> Quat {
         self.correct_hinted(q, &mut Hint::default())
     }

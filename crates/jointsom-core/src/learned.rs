@@ -1053,7 +1053,7 @@ struct FarPick {
 }
 
 impl FarPick {
-    const PERIOD: u8 = 8;
+    const PERIOD: u8 = 32;
 }
 
 /// What [`LearnedConstraint::test`] found. (The invalid variant carries a

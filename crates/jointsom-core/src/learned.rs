@@ -3911,9 +3911,9 @@ impl LearnedConstraint {
         }
         let mut next = Hint::default();
         let t = self.test_searched(q, &mut next);
-        let far = (hint.far, hint.far_len, hint.far_pick);
-        *hint = if matches!(t, Test::Valid) { next } else { Hint::default() };
-        (hint.far, hint.far_len, hint.far_pick) = far;
+        // What the test leaves (the far fields are `correct`'s and stay).
+        (hint.sample, hint.corral_len) = if matches!(t, Test::Valid) { (next.sample, next.corral_len) } else { (u32::MAX, 0) };
+        hint.corral = next.corral;
         t
     }
 

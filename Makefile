@@ -11,7 +11,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: demo test test-rust test-python bench build clean
+.PHONY: demo test test-rust test-python bench build clean simd-levels
 
 demo: $(BUILD)
 	$(VPY) -m jointsom reproduce --reps 10
@@ -24,6 +24,16 @@ test-rust:
 	@if cargo clippy --version >/dev/null 2>&1; then cargo clippy --release --workspace --all-targets --quiet -- -D warnings || { echo "clippy found the problems above: fix them (or, for a deliberate exception, an #[allow] with a comment saying why)"; exit 1; }; \
 	else echo "clippy is not installed: lints not checked"; fi
 	cargo test -p jointsom-core --release
+	@# The tests above ran at this CPU's best vector level; run the
+	@# non-fuzz ones again at each lower level it has (the query level and
+	@# the training kernel are read once per process).
+	@cargo run -q --release -p jointsom-core --example simd_levels | sed '$$d' | while read level kernel; do \
+		echo "jointsom-core tests at $$level ($$kernel):"; \
+		JOINTSOM_SIMD=$$level JOINTSOM_KERNEL=$$kernel cargo test -q -p jointsom-core --release --lib --test one_pass --test properties --test edges || exit 1; \
+	done
+
+simd-levels:
+	@echo "SIMD levels exercised: $$(cargo run -q --release -p jointsom-core --example simd_levels | tr ' ' '+' | paste -sd' ' -) (CPU: $$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'), family $$(grep -m1 'cpu family' /proc/cpuinfo | cut -d: -f2 | tr -d ' '); avx512f: $$(grep -qw avx512f /proc/cpuinfo && echo yes || echo no))"
 
 test-python: $(BUILD)
 	$(VPY) -m pytest -q

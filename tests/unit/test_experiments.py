@@ -72,7 +72,7 @@ def test_existing_results_need_resume(tmp_path):
     assert (tmp_path / "results.csv").read_bytes() == before
 
 
-def test_resume_recomputes_only_what_is_missing_and_repairs_a_torn_line(tmp_path):
+def test_resume_recomputes_only_what_is_missing_and_repairs_a_torn_line(tmp_path, monkeypatch):
     full = tmp_path / "full"
     ex.sweep(["fig2a"], reps=2, out=full, workers=2, grid_fn=tiny_grid)
     part = tmp_path / "part"
@@ -86,10 +86,16 @@ def test_resume_recomputes_only_what_is_missing_and_repairs_a_torn_line(tmp_path
     assert len(after) == 12
     assert after[:5] == kept  # untouched, including their seconds
     assert _strip(after) == _strip(_rows(full / "results.csv"))
-    # Resuming a complete sweep computes nothing and adds nothing.
-    t0 = time.perf_counter()
+    # Resuming a complete sweep computes nothing and adds nothing: no
+    # executor is even started, and the file keeps its bytes.
+    before = (part / "results.csv").read_bytes()
+
+    def no_executor(*args, **kwargs):
+        raise AssertionError("a complete sweep was resumed with work left to do")
+
+    monkeypatch.setattr("jointsom.executors.make_executor", no_executor)
     ex.sweep(["fig2a"], reps=2, out=part, workers=2, resume=True, grid_fn=tiny_grid)
-    assert len(_rows(part / "results.csv")) == 12 and time.perf_counter() - t0 < 5
+    assert (part / "results.csv").read_bytes() == before
 
 
 def _free_port():
@@ -113,7 +119,7 @@ def dask_cluster():
     try:
         from distributed import Client
 
-        deadline = time.time() + 60
+        deadline = time.time() + 300  # a guard against a hang, not a speed check
         while True:
             try:
                 with Client(f"tcp://127.0.0.1:{port}", timeout="2s") as c:

@@ -58,7 +58,7 @@ def alive(pid):
         return False
 
 
-def kill_when_temp_appears(proc, folder, name, timeout=60.0, extra=0.0):
+def kill_when_temp_appears(proc, folder, name, timeout=600.0, extra=0.0):
     """SIGKILL `proc` as soon as `.name.*.tmp` exists in `folder` (plus
     `extra` seconds). Returns whether the temporary file was seen."""
     end = time.monotonic() + timeout
@@ -74,6 +74,25 @@ def kill_when_temp_appears(proc, folder, name, timeout=60.0, extra=0.0):
     proc.kill()
     proc.wait()
     return False
+
+
+def wait_for_rows(proc, path, n, timeout=600.0):
+    """Poll until `path` holds at least `n` complete data rows (lines after
+    the header that end in a newline) while `proc` runs; returns how many
+    it held then. The timeout only guards against a hang."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            with open(path, "rb") as f:
+                lines = f.read().count(b"\n") - 1
+        except FileNotFoundError:
+            lines = 0
+        if lines >= n:
+            return lines
+        time.sleep(0.001)
+    proc.kill()
+    proc.wait()
+    raise AssertionError(f"{path} never held {n} rows while the process ran (exit code {proc.returncode})")
 
 
 @pytest.fixture(scope="module")
@@ -121,16 +140,20 @@ def test_killing_fit_at_random_moments_never_tears_the_model(big_track, tmp_path
     js.QuaternionSOM(3, 3, random_state=0).fit(js.sample_cone(30, 60, rng=1)).save(out)
     old = out.read_bytes()
     rng = random.Random(1)
+    seen = 0
     for i in range(6):
         p = start("fit", big_track / "track.npy", "--rows", 12, "--cols", 12, "--max-epochs", 3, "--seed", i,
                   "-q", "-o", out)
         if i % 2:
-            kill_when_temp_appears(p, tmp_path, "som.json")
+            # The write itself: a writer that skipped the temporary file
+            # would never show one (and this count would stay short).
+            seen += kill_when_temp_appears(p, tmp_path, "som.json")
         else:
             time.sleep(rng.uniform(0.3, 2.0))
             p.send_signal(signal.SIGKILL)
             p.wait()
         check_old_or_complete(out, old)
+    assert seen == 3, f"the model was written through a temporary file in only {seen} of 3 runs"
 
 
 def test_killed_experiment_resumes_to_the_uninterrupted_rows(tmp_path):
@@ -138,22 +161,27 @@ def test_killed_experiment_resumes_to_the_uninterrupted_rows(tmp_path):
     r = subprocess.run([sys.executable, "-m", "jointsom", "experiment", "fig2c", "--quick", "--out", ref, "-q"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+    want_rows = len(CsvLog(ref / "results.csv", RESULT_FIELDS).read_rows())
     run = tmp_path / "run"
     p = start("experiment", "fig2c", "--quick", "--out", run, "-q")
-    time.sleep(6.0)
+    # Kill the moment the first row is on disk: the sweep has started its
+    # workers and demonstrably not finished (however fast the machine).
+    first = wait_for_rows(p, run / "results.csv", 1)
     workers = children(p.pid)
+    assert p.poll() is None, "the sweep ended before it could be killed"
     p.send_signal(signal.SIGKILL)
     p.wait()
+    assert first < want_rows, f"the sweep had written {first} of {want_rows} rows when it was killed"
     # The pool's workers do not outlive the killed sweep (they used to wait
     # on the task queue forever).
     if os.path.isdir("/proc"):
         assert workers, "the sweep should have started pool workers by now"
-        end = time.monotonic() + 20.0
+        end = time.monotonic() + 60.0
         while time.monotonic() < end and any(alive(w) for w in workers):
             time.sleep(0.2)
         assert not any(alive(w) for w in workers), [w for w in workers if alive(w)]
     rows = CsvLog(run / "results.csv", RESULT_FIELDS).read_rows()  # a torn last line is dropped, not an error
-    assert len(rows) < len(CsvLog(ref / "results.csv", RESULT_FIELDS).read_rows())
+    assert first <= len(rows) < want_rows
     for f in ("report.md", "report.html"):
         assert not (run / f).exists() or (run / f).read_text().endswith("\n")
     r = subprocess.run([sys.executable, "-m", "jointsom", "experiment", "fig2c", "--quick", "--out", run, "--resume", "-q"],

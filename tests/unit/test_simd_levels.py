@@ -6,11 +6,14 @@ The core picks AVX-512, AVX2 or portable code when the process starts
 once per process), so each level runs in its own interpreter and the outputs
 of training, winner search, paper-mode correction and the learned constraint
 (2-D and 3-D lattices) are compared bit for bit. A level the CPU lacks falls
-back to the best one it has, so the comparison never needs a particular CPU.
+back to the best one it has: each run reports the level it used, and every
+level and kernel of this CPU (``jointsom._core.simd_info()``) is compared.
 """
 import os
 import subprocess
 import sys
+
+import jointsom as js
 
 SCRIPT = r"""
 import hashlib
@@ -23,13 +26,14 @@ near = js.sample_cone(3000, 110, rng=2)
 m = js.QuaternionSOM(12, 12, random_state=0).fit(train)
 flat = js.LearnedConstraint(12, 12, random_state=0).fit(train)
 cube = js.LearnedConstraint(5, 5, 4, random_state=0).fit(train)
+info = js._core.simd_info()
 h = hashlib.sha256()
 outputs = [m.prototypes_, m.winner(qs), m.correct(qs)]
 for lc in (flat, cube):
     outputs += [lc.is_valid(qs), lc.correct(qs), lc.is_valid(near), lc.correct(near), lc.signed_distance(near)]
 for a in outputs:
     h.update(np.ascontiguousarray(a).tobytes())
-print(h.hexdigest())
+print(info["level"], info["kernel"], h.hexdigest())
 """
 
 
@@ -43,12 +47,36 @@ def digest(simd, kernel):
         env["JOINTSOM_KERNEL"] = kernel
     r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
-    return r.stdout.strip()
+    level, used, hexdigest = r.stdout.split()
+    # The run used what was asked for (a silent fallback would compare the
+    # best level with itself).
+    assert (simd is None or level == simd) and (kernel is None or used == kernel), (simd, kernel, level, used)
+    return hexdigest
+
+
+def pairs():
+    """Every query level with every winner-search kernel of its instruction
+    set that this CPU has (portable queries with scalar training, ...)."""
+    info = js._core.simd_info()
+    family = {"portable": ("scalar",), "avx2": ("avx2", "avx2-f32"), "avx512": ("avx512", "avx512-f32")}
+    out = [(lvl, k) for lvl in info["levels"] for k in family[lvl] if k in info["kernels"]]
+    assert ("portable", "scalar") in out
+    return out
 
 
 def test_every_level_gives_the_same_bits():
     best = digest(None, None)
     assert len(best) == 64
-    assert digest("portable", "scalar") == best
-    assert digest("avx2", "avx2-f32") == best
-    assert digest("avx2", "avx2") == best
+    for simd, kernel in pairs():
+        assert digest(simd, kernel) == best, (simd, kernel)
+
+
+def test_the_cpu_levels_are_all_compared():
+    """On an x86-64 CPU with AVX2 (every CI machine), the AVX2 code is among
+    the levels compared; with AVX-512F, the AVX-512 code too."""
+    flags = open("/proc/cpuinfo").read().split() if os.path.exists("/proc/cpuinfo") else []
+    levels = {lvl for lvl, _ in pairs()}
+    if "avx2" in flags and "fma" in flags:
+        assert "avx2" in levels
+    if "avx512f" in flags:
+        assert "avx512" in levels

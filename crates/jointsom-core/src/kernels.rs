@@ -462,16 +462,17 @@ unsafe fn nudge_box_avx2(
     }
 }
 
-/// The squared norm of an f32 copy, in f32: `((x^2 + y^2) + z^2) + w^2`.
-/// The vector code fuses the multiply-adds; both are within the bound of
-/// [`Norms32`].
+/// The squared norm of an f32 copy, in f32: `((x^2 + y^2) + z^2) + w^2`,
+/// each product and sum rounded (no fused multiply-add). Every kernel of
+/// [`nudge_box`] writes exactly these bits, so the f32 norms, like the
+/// weights, do not depend on the CPU.
 #[inline]
 pub fn norm32(f: [f32; 4]) -> f32 {
     f[0] * f[0] + f[1] * f[1] + f[2] * f[2] + f[3] * f[3]
 }
 
-/// Per node, the squared norm of its f32 copy computed in f32 (plain or
-/// fused, [`norm32`]), `+inf` or NaN for padding: within `24 u M^2` of the
+/// Per node, the squared norm of its f32 copy computed in f32 as
+/// [`norm32`] does, `+inf` or NaN for padding: within `24 u M^2` of the
 /// f64 weights' squared norm (`u = 2^-24`, `M` bounding the components;
 /// the copies change each square by at most `(2u + u^2) M^2`, four f32
 /// roundings of partial sums at most `4 M^2` add `16 u M^2`). Used by
@@ -557,8 +558,11 @@ unsafe fn nudge_rows_avx512<const UNIT: bool>(
                 copies[c] = _mm512_castpd_ps(ab);
                 _mm512_mask_storeu_ps(fp[c].add(o), k, copies[c]);
             }
+            // Unfused, in `norm32`'s order: every level writes the same
+            // norm bits (a fused chain rounds differently).
             let [cx, cy, cz, cw] = copies;
-            let sq = _mm512_fmadd_ps(cw, cw, _mm512_fmadd_ps(cz, cz, _mm512_fmadd_ps(cy, cy, _mm512_mul_ps(cx, cx))));
+            let sq = _mm512_add_ps(_mm512_mul_ps(cx, cx), _mm512_mul_ps(cy, cy));
+            let sq = _mm512_add_ps(_mm512_add_ps(sq, _mm512_mul_ps(cz, cz)), _mm512_mul_ps(cw, cw));
             _mm512_mask_storeu_ps(np.add(o), k, sq);
             o += 16;
         }

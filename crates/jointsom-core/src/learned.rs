@@ -1104,6 +1104,16 @@ impl LearnedConstraint {
     /// # Errors
     /// Bad parameters, no samples, or owners that do not match.
     pub fn new(som: Som, samples: Vec<Quat>, owners: &[u32], params: LearnedParams) -> Result<Self> {
+        Self::new_at_level(som, samples, owners, params, Level::best())
+    }
+
+    /// [`LearnedConstraint::new`] with the build and the queries on `level`
+    /// (portable code where this CPU cannot run it). Every level builds the
+    /// same constraint, bit for bit; tests use this to show it.
+    ///
+    /// # Errors
+    /// As [`LearnedConstraint::new`].
+    pub fn new_at_level(som: Som, samples: Vec<Quat>, owners: &[u32], params: LearnedParams, level: Level) -> Result<Self> {
         params.check()?;
         if samples.is_empty() {
             return Err(Error::Empty { what: "training quaternions" });
@@ -1141,7 +1151,7 @@ impl LearnedConstraint {
             samples,
             owned,
             owner: owners.to_vec(),
-            simd: Level::best(),
+            simd: if level.supported() { level } else { Level::Portable },
             winner_ball: Vec::new(),
             winner_ball1: Vec::new(),
             rivals: Vec::new(),
@@ -1229,6 +1239,21 @@ impl LearnedConstraint {
 
     pub fn params(&self) -> LearnedParams {
         self.params
+    }
+
+    /// The vector level the queries run ([`Level::best`] after
+    /// [`LearnedConstraint::new`]).
+    pub fn simd_level(&self) -> Level {
+        self.simd
+    }
+
+    /// This constraint with its queries on `level`, or on portable code
+    /// when this CPU cannot run `level`. Every level gives bit-identical
+    /// answers; tests use this to compare them (the environment variable
+    /// `JOINTSOM_SIMD` is read once per process).
+    pub fn with_simd_level(mut self, level: Level) -> Self {
+        self.simd = if level.supported() { level } else { Level::Portable };
+        self
     }
 
     /// Changes the margin (units of `h`) without refitting: the index, the
@@ -4399,6 +4424,32 @@ mod tests {
         all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         all.truncate(c.params.k);
         all.into_iter().map(|(k, j)| (k.to_bits(), j)).collect()
+    }
+
+    #[test]
+    fn every_level_builds_the_same_constraint() {
+        // The whole built state (lists, tiles, balls, h, locality, the
+        // boundary samples), bit for bit: `{:?}` prints every f64 exactly.
+        let flat = cone_data(1200, 1.1);
+        let twisted: Vec<Quat> = cone_data(1200, 1.0)
+            .into_iter()
+            .enumerate()
+            .map(|(i, q)| q * Quat::from_axis_angle(Vec3::X, 1.2 * ((i as f64 * 0.618_033_988_749_895).fract() - 0.5)))
+            .collect();
+        for (data, lattice, k) in [(flat, Lattice::grid(12, 12), 16), (twisted, Lattice::cube(6, 6, 4), 32)] {
+            let sp = SomParams { lattice, ..SomParams::default() };
+            let (som, summary) = train(&sp, &data, 3, &mut |_| true).unwrap();
+            let params = LearnedParams { k, ..LearnedParams::default() };
+            let build = |l: Level| {
+                let c = LearnedConstraint::new_at_level(som.clone(), data.clone(), &summary.winners, params, l).unwrap();
+                assert_eq!(c.simd_level(), l);
+                format!("{:?}", c.with_simd_level(Level::Portable))
+            };
+            let want = build(Level::Portable);
+            for l in Level::available() {
+                assert!(build(l) == want, "{lattice:?}: the {} build differs from the portable one", l.name());
+            }
+        }
     }
 
     #[test]

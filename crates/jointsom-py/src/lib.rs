@@ -660,6 +660,24 @@ fn training_plan<'py>(
     (quat_array(py, init), orders.into_pyarray(py))
 }
 
+/// The vector code in use and every level this CPU can run:
+/// `{"level": ..., "kernel": ..., "levels": [...], "kernels": [...]}`
+/// (query levels `portable`/`avx2`/`avx512`; winner-search kernels
+/// `scalar`/`avx2`/`avx2-f32`/`avx512`/`avx512-f32`). Every choice gives
+/// the same answers; `JOINTSOM_SIMD` and `JOINTSOM_KERNEL` pick a lower
+/// one for measurements.
+#[pyfunction]
+fn simd_info(py: Python<'_>) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
+    use jointsom_core::kernels::Kernel;
+    use jointsom_core::simd::Level;
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("level", Level::best().name())?;
+    d.set_item("kernel", Kernel::detect().name())?;
+    d.set_item("levels", Level::available().into_iter().map(Level::name).collect::<Vec<_>>())?;
+    d.set_item("kernels", Kernel::available().into_iter().map(Kernel::name).collect::<Vec<_>>())?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InvalidQuaternionError", m.py().get_type::<InvalidQuaternionError>())?;
@@ -679,6 +697,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quat_swing_twist, m)?)?;
     m.add_function(wrap_pyfunction!(quat_twist_angle, m)?)?;
     m.add_function(wrap_pyfunction!(training_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(simd_info, m)?)?;
     m.add_class::<Cone>()?;
     m.add_class::<EllipticCone>()?;
     m.add_class::<CapCone>()?;

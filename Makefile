@@ -11,12 +11,12 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: demo test test-rust test-python bench build clean simd-levels
+.PHONY: demo test test-rust test-python bench build clean simd-levels mutants mutants-ci
 
 demo: $(BUILD)
 	$(VPY) -m jointsom reproduce --reps 10
 
-test: test-rust test-python
+test: test-rust test-python mutants-ci
 
 test-rust:
 	@if cargo fmt --version >/dev/null 2>&1; then cargo fmt --check || { echo "Rust code is not formatted: run cargo fmt (settings in rustfmt.toml)"; exit 1; }; \
@@ -38,10 +38,20 @@ simd-levels:
 test-python: $(BUILD)
 	$(VPY) -m pytest -q
 
+# Hand-chosen bugs, each applied to a copy of the tree (target/mutants):
+# the tests named for each must fail (tools/mutants.toml, docs/testing.md).
+mutants: $(BUILD)
+	$(VPY) tools/mutants.py
+
+# The cheap part (Python mutants, no Rust rebuild), for CI.
+mutants-ci: $(BUILD)
+	$(VPY) tools/mutants.py --ci
+
 bench: $(BUILD) $(BENCH_DEPS)
 	cargo bench -p jointsom-core --bench som
 	$(VPY) benchmarks/bench_foundation.py --out benchmarks/results/foundation.md
 	$(VPY) benchmarks/bench_performance.py --out benchmarks/results/performance.md
+	$(VPY) benchmarks/bench_recorded_fit.py --out benchmarks/results/recorded-fit.md $(if $(wildcard ../shared/data/mocap),--data ../shared/data)
 	$(VPY) benchmarks/combine.py
 
 build: $(BUILD)

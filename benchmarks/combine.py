@@ -16,14 +16,16 @@ medians of repeated runs, and ratios measured in the same run). Sections:
 the foundation benchmark (training and queries against MiniSom and NumPy)
 and the performance benchmark (issue 6: numba, cKDTree, learned-constraint
 queries, thread scaling, call overhead, growth; plot in
-[benchmarks/results/growth.png](benchmarks/results/growth.png)).
+[benchmarks/results/growth.png](benchmarks/results/growth.png)) and the
+default fit on recorded-motion-sized sets against the paper's 10,000-epoch
+fit.
 
 """
 
 
 def main():
     parts = []
-    for name in ("foundation.md", "performance.md"):
+    for name in ("foundation.md", "performance.md", "recorded-fit.md"):
         p = ROOT / "benchmarks" / "results" / name
         if p.exists():
             text = p.read_text(encoding="utf-8").strip()

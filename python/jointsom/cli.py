@@ -2,6 +2,11 @@
 
 Every failure prints one line ``jointsom: error: ...`` on stderr and exits
 non-zero (2 for bad input or usage, 130 when interrupted); no traceback.
+A reader that stops early (``jointsom check ... | head -1``) ends the
+command quietly with 141, as a Unix tool killed by SIGPIPE does. NumPy's
+floating-point warnings (a NaN or infinity on its way) are errors here,
+never NumPy's text on stderr. Output files must carry the suffix of the
+format the command writes. Numbers in every output are plain numbers.
 Quaternion files are scalar-last ``qx,qy,qz,qw`` (CSV header) or ``(n, 4)``
 ``.npy`` arrays (``--scalar-first`` for ``(w, x, y, z)`` arrays).
 """
@@ -9,17 +14,47 @@ Quaternion files are scalar-last ``qx,qy,qz,qw`` (CSV header) or ``(n, 4)``
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import os
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import NonUnitQuaternionWarning
+from .errors import NonUnitQuaternionWarning, NotAModelError, NumericalError, OutputFormatError
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+#: 128 + SIGPIPE: what a shell reports for a tool whose reader went away.
+EXIT_BROKEN_PIPE = 141
+
+#: NumPy's floating-point and empty-reduction warnings: each means a NaN or
+#: an infinity is on its way into a result, so the command stops instead.
+NUMPY_NUMERICAL_WARNINGS = (r"(divide by zero|invalid value|overflow) encountered"
+                            r"|Mean of empty slice|Degrees of freedom <= 0")
+
+
+def _plain(obj):
+    """``obj`` with NumPy scalars and arrays turned into Python numbers and
+    lists, so that JSON and text show plain numbers (numpy 2's repr of a
+    scalar is ``np.float64(0.5)``)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _dump_json(obj, indent=None):
+    json.dump(_plain(obj), sys.stdout, indent=indent)
+    sys.stdout.write("\n")
 
 
 def _progress_flag(args):
@@ -86,8 +121,7 @@ def cmd_reproduce(args):
         if bar:
             bar.close()
     if args.json:
-        json.dump(result, sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _dump_json(result, indent=1)
     else:
         _print_table(result, sys.stdout)
     return 0
@@ -107,7 +141,10 @@ def _read(path, scalar_first):
 
 TOL_HELP = ("convergence tolerance: stop once at most this share of the frames change node in an epoch (default 0, "
             "the paper's rule: none). With about 20 or more frames per node the paper's rule rarely holds and training "
-            "runs --max-epochs; try 0.01")
+            "runs --max-epochs; try 0.02")
+TOL_MOTION_HELP = ("convergence tolerance: stop once at most this share of the frames change node in an epoch "
+                   "(default 0.02: stops in seconds on recorded motion with the answers of a 10,000-epoch fit; 0 is "
+                   "the paper's rule, which rarely holds on large sets)")
 
 
 def _unsettled(som) -> str:
@@ -158,53 +195,94 @@ def _axis_arg(text):
 
 def cmd_fit_motion(args):
     from ._validation import as_quats
+    from .errors import RestAxisWarning
     from .learned import LearnedConstraint
 
-    track = _track(args)
-    axis = args.axis if args.axis is not None else track.rest_axis
-    if axis is None:
-        raise ValueError(f"no rest axis is known for {args.joint or 'this track'} in {track.files[0]}; pass --axis X,Y,Z "
-                         "(the child bone's direction in the joint frame).")
+    with warnings.catch_warnings():
+        if args.axis is not None:  # the user chose it: no warning about how the file's was chosen
+            warnings.simplefilter("ignore", RestAxisWarning)
+        track = _track(args)
+    if args.axis is not None:
+        axis, axis_note = args.axis, "given by --axis"
+    else:
+        axis, axis_note = track.rest_axis, track.rest_axis_note or "from the file"
     q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
     model = LearnedConstraint(args.rows, args.cols, args.layers, k=args.k,
                               margin=args.margin if args.margin is not None else 0.5, axis=axis, tol=args.tol,
-                              random_state=args.seed, progress=_progress_flag(args))
+                              static_tol=args.static_tol, random_state=args.seed, progress=_progress_flag(args))
     model.fit(q)
-    how = f"margin {model.margin:g} h (given)"
+    where = f"fit {args.joint or 'track'}: {len(q)} frames from {len(track.files)} file(s)"
+    if axis is None:
+        axis_text = f"no rest axis ({axis_note}; the rotations need none, plots need --axis)"
+    else:
+        axis_text = f"rest axis {np.round(model.axis_, 4).tolist()} ({axis_note})"
+    if model.status_ == "static":  # the joint does not move: no map, no margin to calibrate
+        model.save_with_source(args.output, {**track.metadata(), "command": "fit-motion"})
+        print(f"{where}; static: the joint does not move in them (every rotation within "
+              f"{np.degrees(model.spread_):.2g} deg of their mean), so it is valid within {model.static_tol:g} deg "
+              f"(--static-tol) of its recorded rotations; wrote {args.output}", file=sys.stderr)
+        return 0
+    how = "margin given by --margin"
     if args.margin is None:
         groups = track.file_index if len(track.files) > 1 else None
         model.calibrate(args.recall, groups=groups, folds=args.folds)
         c = model.calibration_
-        how = (f"margin {model.margin:.3g} h calibrated to accept {args.recall:.0%} of held-out frames "
+        how = (f"calibrated to accept {args.recall:.0%} of held-out frames "
                f"({c['parts']} parts: {'one per file' if groups is not None else c['split']})")
     model.save_with_source(args.output, {**track.metadata(), "command": "fit-motion"})
     som = model.som_
+    thinned = "" if len(model.samples_) == len(q) else f" ({len(model.samples_)} after dropping repeats)"
     print(
-        f"fit {args.joint or 'track'}: {len(q)} frames from {len(track.files)} file(s), rest axis "
-        f"{np.round(model.axis_, 4).tolist()}; {args.rows} x {args.cols} x {args.layers} map, {som.n_epochs_} epochs"
-        f"{'' if som.converged_ else ' (not converged' + _unsettled(som) + ')'}; h = {np.degrees(model.h_):.3g} deg; {how} "
-        f"= {np.degrees(model.margin * model.h_):.3g} deg; wrote {args.output}",
+        f"{where}{thinned}, {axis_text}; {args.rows} x {args.cols} x {args.layers} map, {som.n_epochs_} epochs"
+        f"{'' if som.converged_ else ' (not converged' + _unsettled(som) + ')'}; sample spacing h = "
+        f"{np.degrees(model.h_):.3g} deg; margin {np.degrees(model.margin * model.h_):.3g} deg "
+        f"({model.margin:.3g} h), {how}; wrote {args.output}",
         file=sys.stderr,
     )
     return 0
+
+
+def _usage(args) -> str:
+    out = " -o OUTPUT" if args.command == "correct" else ""
+    return f"usage: jointsom {args.command} MODEL FILE [FILE ...]{out} [--joint NAME]"
 
 
 def _load_for(args):
     from .io import load_model
     from .learned import LearnedConstraint
 
-    model = load_model(args.model)
+    try:
+        model = load_model(args.model)
+    except NotAModelError as exc:
+        raise NotAModelError(f"{exc} Were the arguments swapped? The model comes first: {_usage(args)}",
+                             kind=exc.kind) from None
     joint = (getattr(model, "source_", None) or {}).get("joint")
     if args.joint is None and joint is not None:
         args.joint = joint
     return model, isinstance(model, LearnedConstraint)
 
 
-def cmd_check(args):
-    from ._validation import as_quats
+def _model_track(args):
+    """The model and the FILEs' track of its joint (or of --joint: another
+    joint than the model's is refused unless --any-joint; an unknown
+    --joint is reported first, with the names it may have meant)."""
+    from .errors import JointMismatchError
 
     model, learned = _load_for(args)
     track = _track(args)
+    joint = (getattr(model, "source_", None) or {}).get("joint")
+    if joint is not None and args.joint != joint and not args.any_joint:
+        raise JointMismatchError(f"{args.model} was fitted on joint {joint!r}, not {args.joint!r}: a joint's limits "
+                                 f"do not fit another joint. Leave out --joint to use {joint!r}, or pass --any-joint "
+                                 "to apply the model to another joint anyway (a left arm's limits to a right arm, "
+                                 "say).", model_joint=joint, joint=args.joint)
+    return model, learned, track
+
+
+def cmd_check(args):
+    from ._validation import as_quats
+
+    model, learned, track = _model_track(args)
     q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
     if not learned:
         win = np.atleast_1d(model.winner(q))
@@ -217,13 +295,11 @@ def cmd_check(args):
             "nodes_used": int(len(np.unique(win))),
         }
         if args.json:
-            json.dump({"frames": int(len(q)), "summary": summary, "winner": win.tolist(), "distance": dist.tolist()},
-                      sys.stdout)
-            sys.stdout.write("\n")
+            _dump_json({"frames": int(len(q)), "summary": summary, "winner": win, "distance": dist})
             return 0
         out = sys.stdout
         print("row,winner,distance", file=out)
-        for i, (w, d) in enumerate(zip(win, dist)):
+        for i, (w, d) in enumerate(zip(win.tolist(), dist.tolist())):
             print(f"{i},{w},{d!r}", file=out)
         print(
             f"# {summary['rows']} rows; distance to winner mean {summary['distance_mean']:.4g}, "
@@ -238,24 +314,31 @@ def cmd_check(args):
     for i, f in enumerate(track.files):
         sel = track.file_index == i
         per_file.append({"file": f, "frames": int(sel.sum()), "valid_fraction": float(valid[sel].mean())})
+    # Both depths are positive degrees; signed_distance_deg per frame is
+    # negative inside the region and positive outside it.
     summary = {
         "frames": int(len(q)),
         "valid_fraction": float(valid.mean()),
         "invalid_frames": int((~valid).sum()),
-        "max_distance_deg": float(dist.max()),
+        "worst_outside_deg": float(dist[~valid].max()) if (~valid).any() else None,
+        "nearest_inside_deg": float(-dist[valid].max()) if valid.any() else None,
         "joint": args.joint,
         "files": per_file,
     }
     if args.json:
-        json.dump({**summary, "valid": valid.tolist(), "signed_distance_deg": dist.tolist()}, sys.stdout)
-        sys.stdout.write("\n")
+        _dump_json({**summary, "valid": valid, "signed_distance_deg": dist})
         return 0
-    out = sys.stdout
-    print("file,frame,valid,signed_distance_deg", file=out)
-    for fi, fr, v, d in zip(track.file_index, track.frame, valid, dist):
-        print(f"{track.files[fi]},{fr},{'true' if v else 'false'},{float(d)!r}", file=out)
+    w = csv.writer(sys.stdout, lineterminator="\n")  # quotes a file name with a comma in it
+    w.writerow(["file", "frame", "valid", "signed_distance_deg"])
+    for fi, fr, v, d in zip(track.file_index.tolist(), track.frame.tolist(), valid.tolist(), dist.tolist()):
+        w.writerow([track.files[fi], fr, "true" if v else "false", repr(d)])
+    depths = []
+    if summary["worst_outside_deg"] is not None:
+        depths.append(f"the worst frame lies {summary['worst_outside_deg']:.3g} deg outside the region")
+    if summary["nearest_inside_deg"] is not None:
+        depths.append(f"the valid frame nearest the boundary {summary['nearest_inside_deg']:.3g} deg inside")
     print(f"# {summary['frames']} frames, {summary['valid_fraction']:.2%} valid ({summary['invalid_frames']} invalid); "
-          f"largest signed distance {summary['max_distance_deg']:.3g} deg", file=sys.stderr)
+          + "; ".join(depths), file=sys.stderr)
     return 0
 
 
@@ -263,8 +346,7 @@ def cmd_correct(args):
     from ._validation import as_quats
     from .io import write_quaternions_csv
 
-    model, learned = _load_for(args)
-    track = _track(args)
+    model, learned, track = _model_track(args)
     q, _ = as_quats(track.quaternions, name=f"the {len(track.quaternions)} frames")
     corrected = np.atleast_2d(model.correct(q))
     extra = {"file": np.asarray(track.files, dtype=object)[track.file_index], "frame": track.frame}
@@ -357,10 +439,9 @@ def cmd_compare(args):
     result = compare(args.region, args.reps, seed=args.seed, plot=plot)
     if args.out:
         with atomic_write(out / f"compare-{args.region}.json", "w", encoding="utf-8") as f:
-            json.dump(result, f, indent=1)
+            json.dump(_plain(result), f, indent=1)
     if args.json:
-        json.dump(result, sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _dump_json(result, indent=1)
     else:
         print(format_table(result))
     return 0
@@ -395,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser("fit", help="train a map on quaternions from a .npy or .csv file")
     f.add_argument("data", help=".npy (n, 4) or .csv with columns qx,qy,qz,qw")
-    f.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
+    f.add_argument("-o", "--output", required=True, help="model file to write (JSON, .json)")
     f.add_argument("--rows", type=int, default=30)
     f.add_argument("--cols", type=int, default=30)
     f.add_argument("--layers", type=int, default=1)
@@ -409,14 +490,19 @@ def build_parser() -> argparse.ArgumentParser:
     def motion_files(sp):
         sp.add_argument("data", nargs="+", metavar="FILE",
                         help="motion files: .bvh, DeepMimic .txt/.json, .csv (qx,qy,qz,qw) or .npy (n, 4)")
-        sp.add_argument("--joint", default=None, help="joint name in BVH/DeepMimic files (default: the model's)")
+        sp.add_argument("--joint", default=None, help="joint name in BVH/DeepMimic files (default: the model's); "
+                        "case-sensitive, see --list-joints")
+        sp.add_argument("--list-joints", action="store_true",
+                        help="print the joint names the FILEs hold, one a line, and exit (nothing else is read or "
+                        "written)")
         sp.add_argument("--format", choices=["bvh", "deepmimic", "csv", "npy"], default=None,
                         help="file format (default: from each suffix)")
         sp.add_argument("--scalar-first", action="store_true", help=".npy rows are (w, x, y, z)")
 
     fm = sub.add_parser("fit-motion", help="learn one joint's range of motion from recorded motion")
     motion_files(fm)
-    fm.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
+    fm.add_argument("-o", "--output", default=None, help="model file to write (JSON, .json); required unless "
+                    "--list-joints")
     fm.add_argument("--rows", type=int, default=10)
     fm.add_argument("--cols", type=int, default=10)
     fm.add_argument("--layers", type=int, default=9, help="lattice layers (default 9: joint rotations carry twist)")
@@ -426,22 +512,36 @@ def build_parser() -> argparse.ArgumentParser:
     fm.add_argument("--recall", type=float, default=0.99,
                     help="fraction of held-out frames the calibrated margin accepts (default 0.99)")
     fm.add_argument("--folds", type=int, default=5, help="contiguous blocks held out when there is one file (default 5)")
-    fm.add_argument("--axis", type=_axis_arg, default=None, help="rest axis X,Y,Z (default: from the file)")
-    fm.add_argument("--tol", type=float, default=0.0, help=TOL_HELP)
+    fm.add_argument("--axis", type=_axis_arg, default=None,
+                    help="rest axis X,Y,Z, overriding the file's (default: towards the child bone the joint points "
+                    "at: the longest child, looking through helper bones of zero length; the mean direction when "
+                    "several children as long point different ways; none for a leaf joint, which needs none)")
+    fm.add_argument("--tol", type=float, default=0.02, help=TOL_MOTION_HELP)
+    fm.add_argument("--static-tol", type=float, default=1.0,
+                    help="degrees (default 1): a joint whose rotations all lie within this of their mean does not "
+                    "move; its model is static, valid within this angle of a recorded rotation")
     fm.add_argument("--seed", type=int, default=0)
     common(fm)
-    fm.set_defaults(func=cmd_fit_motion)
+    fm.set_defaults(func=cmd_fit_motion, subparser=fm)
 
     c = sub.add_parser("check", help="per-frame validity (learned models) or winner and distance (maps)")
-    c.add_argument("model")
+    c.add_argument("model", metavar="MODEL")
     motion_files(c)
-    c.add_argument("--json", action="store_true", help='print {"frames": N, "valid_fraction": f, ...}')
+    c.add_argument("--any-joint", action="store_true",
+                   help="apply the model to a --joint other than the one it was fitted on (otherwise an error)")
+    c.add_argument("--json", action="store_true",
+                   help='print one JSON object. Learned models: {"frames", "valid_fraction", "invalid_frames", '
+                   '"worst_outside_deg" (how far the worst frame lies outside the region, positive degrees; null '
+                   'when every frame is valid), "nearest_inside_deg" (how far inside the valid frame nearest the '
+                   'boundary lies, positive degrees; null when no frame is valid), "joint", "files", "valid" and '
+                   '"signed_distance_deg" per frame (negative inside, positive outside)}. Maps: {"frames", '
+                   '"summary", "winner", "distance"}')
     common(c)
     c.set_defaults(func=cmd_check)
 
     pl = sub.add_parser("plot", help="draw a learned region: limb directions on the sphere")
-    pl.add_argument("model")
-    pl.add_argument("-o", "--output", required=True, help="PNG to write")
+    pl.add_argument("model", metavar="MODEL")
+    pl.add_argument("-o", "--output", required=True, help="PNG to write (.png)")
     pl.add_argument("--title", default=None)
     pl.add_argument("--twists", type=int, default=24, help="twist angles tried per limb direction (default 24)")
     common(pl)
@@ -480,12 +580,62 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_compare)
 
     k = sub.add_parser("correct", help="write corrected quaternions (CSV qx,qy,qz,qw,file,frame,...)")
-    k.add_argument("model")
+    k.add_argument("model", metavar="MODEL")
     motion_files(k)
-    k.add_argument("-o", "--output", required=True, help="CSV to write")
+    k.add_argument("--any-joint", action="store_true",
+                   help="apply the model to a --joint other than the one it was fitted on (otherwise an error)")
+    k.add_argument("-o", "--output", default=None, help="CSV to write (.csv); required unless --list-joints")
     common(k)
-    k.set_defaults(func=cmd_correct)
+    k.set_defaults(func=cmd_correct, subparser=k)
     return p
+
+
+#: What each command writes with -o, and the suffix the name must carry.
+OUTPUT_FORMATS = {
+    "fit": (".json", "a model file (JSON)"),
+    "fit-motion": (".json", "a model file (JSON)"),
+    "correct": (".csv", "CSV (columns qx,qy,qz,qw,file,frame,...)"),
+    "plot": (".png", "a PNG image"),
+}
+
+
+def _check_output(args):
+    """Refuse, before any work, an -o name the command cannot write."""
+    if args.command not in OUTPUT_FORMATS or getattr(args, "list_joints", False):
+        return
+    if args.output is None:  # (-o is optional at parse time only for --list-joints)
+        args.subparser.error("the following arguments are required: -o/--output")
+    suffix, what = OUTPUT_FORMATS[args.command]
+    got = Path(args.output).suffix
+    if got.lower() != suffix:
+        has = f"the suffix {got!r}" if got else "no suffix"
+        raise OutputFormatError(
+            f"{args.output}: `jointsom {args.command}` writes {what}, but the output name has {has}; "
+            f"name it with {suffix}, for example -o {Path(args.output).with_suffix(suffix)}."
+        )
+
+
+def cmd_list_joints(args):
+    from .motion import joint_names
+
+    counts, tracks, n_files = {}, [], 0
+    for p in args.data:
+        names = joint_names(p, format=args.format)
+        if not names:
+            tracks.append(p)
+            continue
+        n_files += 1
+        for n in names:
+            counts[n] = counts.get(n, 0) + 1
+    for n in counts:
+        print(n)
+    if counts:
+        partial = [n for n, c in counts.items() if c < n_files]
+        print(f"# {len(counts)} joints in {n_files} file(s)"
+              + (f"; {len(partial)} not in every file: {', '.join(partial)}" if partial else ""), file=sys.stderr)
+    for p in tracks:
+        print(f"# {p} holds one quaternion track and no joint names (--joint is not needed)", file=sys.stderr)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -496,21 +646,66 @@ def main(argv=None) -> int:
             from .threads import set_num_threads
 
             set_num_threads(args.threads)
+        _check_output(args)
+        func = cmd_list_joints if getattr(args, "list_joints", False) else args.func
         with warnings.catch_warnings():
             warnings.simplefilter("always", NonUnitQuaternionWarning)
+            warnings.filterwarnings("error", NUMPY_NUMERICAL_WARNINGS, RuntimeWarning)
             warnings.showwarning = _show_warning
-            return args.func(args)
+            rc = func(args)
+        sys.stdout.flush()  # a reader that went away shows here, not in the interpreter's exit
+        return rc
+    except BrokenPipeError:
+        # Python's documented recipe: point stdout at devnull so that the
+        # flush at exit has nowhere to fail, and stop without a word.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         print("jointsom: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except RuntimeWarning as exc:  # one of NUMPY_NUMERICAL_WARNINGS, raised by the filter above
+        print(f"jointsom: error: {_numerical_error(exc, args)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc) if not isinstance(exc, OSError) or not exc.filename else f"{exc.filename}: {exc.strerror}"
         print(f"jointsom: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 
+#: NumPy's warning phrases in plain words.
+_NUMERICAL_WORDS = {"divide by zero": "a division by zero", "invalid value": "an invalid operation (such as 0/0 or "
+                    "inf - inf)", "overflow": "an overflow", "Mean of empty slice": "the mean of no values",
+                    "Degrees of freedom <= 0": "a spread of fewer than two values"}
+
+
+def _numerical_error(exc, args) -> NumericalError:
+    """NumPy's warning turned into an error that says what happened and where."""
+    text = str(exc)
+    what = next((words for phrase, words in _NUMERICAL_WORDS.items() if text.startswith(phrase)), "a NaN")
+    where, tb = "", exc.__traceback__
+    while tb is not None:  # the innermost jointsom frame: where the NaN or infinity arose
+        code = tb.tb_frame.f_code
+        if f"{os.sep}jointsom{os.sep}" in code.co_filename:
+            where = f" in jointsom/{Path(code.co_filename).name}:{tb.tb_lineno} ({code.co_name})"
+        tb = tb.tb_next
+    return NumericalError(
+        f"`jointsom {args.command}` stopped at {what}{where}: a computation on this input would give NaN or "
+        "infinity, and every result must be a finite number. The input is degenerate for this step (a joint that "
+        "never moves, or identical frames, are such inputs): check the joint and the files, and report it with the "
+        "command line if the input looks ordinary."
+    )
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"jointsom: warning: {message}", file=sys.stderr)
+    if category.__module__.split(".")[0] == "jointsom" or f"{os.sep}jointsom{os.sep}" in str(filename):
+        print(f"jointsom: warning: {message}", file=sys.stderr)
+        return
+    # Another library's warning: say whose it is, on one line.
+    parts = Path(str(filename)).parts
+    lib = next((parts[i + 1] for i, d in enumerate(parts[:-1]) if d == "site-packages"), Path(str(filename)).name)
+    text = " ".join(str(message).split())
+    print(f"jointsom: warning: {text} ({category.__name__} from {lib}, not from jointsom's checks)", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__, _core
 from ._validation import UNIT_TOL
-from .errors import DataFileError, ModelFileError
+from .errors import DataFileError, ModelFileError, NotAModelError
 
 __all__ = [
     "read_quaternions",
@@ -37,7 +37,10 @@ __all__ = [
 
 MODEL_FORMAT = "jointsom-model"
 #: 2 added LearnedConstraint models (with their samples); version 1 files (maps) are still read.
-MODEL_SCHEMA_VERSION = 2
+#: 3: learned models record ``status`` ("learned" or "static"),
+#: ``min_spacing``, ``static_tol``, ``n_input`` and ``spread``; ``axis`` may
+#: be null; a static model has no map.
+MODEL_SCHEMA_VERSION = 3
 #: Column names of quaternion tables, scalar-last.
 QUAT_COLUMNS = ("qx", "qy", "qz", "qw")
 #: Model files larger than this are refused before parsing.
@@ -99,6 +102,8 @@ def read_quaternions(path, *, scalar_first: bool = False) -> np.ndarray:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npy":
+        if path.stat().st_size == 0:
+            raise DataFileError(f"{path}: the file is empty; expected a .npy array of shape (n, 4).")
         try:
             with warnings.catch_warnings():
                 # numpy's header parser warns on garbled literals before failing.
@@ -131,11 +136,12 @@ def _read_csv(path: Path) -> np.ndarray:
                             "expected a CSV text file with a qx,qy,qz,qw header.") from None
     if "\x00" in text:
         raise DataFileError(f"{path}: contains NUL bytes; expected a CSV text file with a qx,qy,qz,qw header.")
+    if not text.strip():
+        raise DataFileError(f"{path}: the file is empty{' (only white space)' if text else ''}; "
+                            "expected a header line naming qx,qy,qz,qw.")
     with _io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise DataFileError(f"{path}: the file is empty; expected a header line naming qx,qy,qz,qw.")
+        header = next(reader)
         names = [h.strip().lower() for h in header]
         missing = [c for c in QUAT_COLUMNS if c not in names]
         if missing:
@@ -233,14 +239,20 @@ def save_model(model, path, *, metadata: dict | None = None) -> None:
         p = model.get_params()
         doc = {
             **head,
+            "status": model.status_,
             "params": {"k": p["k"], "margin": float(p["margin"]), "reach": p["reach"], "max_iter": p["max_iter"],
-                       "mode": p["mode"], "axis": [float(v) for v in model.axis_]},
-            "som": _som_doc(model.som_),
-            "h": model.h_,
-            "samples": model.samples_.tolist(),
-            "owners": model.owners_.tolist(),
-            "calibration": model.calibration_,
+                       "mode": p["mode"], "axis": None if model.axis_ is None else [float(v) for v in model.axis_],
+                       "min_spacing": float(p["min_spacing"]), "static_tol": float(p["static_tol"])},
+            "n_input": int(model.n_input_),
+            "spread": float(model.spread_),
         }
+        if model.status_ == "static":
+            doc["params"].update(shape=[p["rows"], p["cols"], p["layers"]], tol=float(p["tol"]),
+                                 random_state=p["random_state"] if isinstance(p["random_state"], int) else None)
+        else:
+            doc.update(som=_som_doc(model.som_), h=model.h_, owners=model.owners_.tolist(),
+                       kept=None if model.kept_ is None else model.kept_.tolist())
+        doc.update(samples=model.samples_.tolist(), calibration=model.calibration_)
     else:
         doc = {**head, **_som_doc(model)}
     if metadata:
@@ -293,20 +305,32 @@ def load_model(path):
     Raises
     ------
     ModelFileError
+    NotAModelError
+        A motion file (BVH, DeepMimic clip, quaternion track) in the
+        model's place (a ``ModelFileError``).
     """
     path = Path(path)
     size = path.stat().st_size
     if size > MAX_MODEL_BYTES:
         raise ModelFileError(f"{path}: {size} bytes is larger than the {MAX_MODEL_BYTES}-byte limit for model files.")
+    if size == 0:
+        raise ModelFileError(f"{path}: the file is empty; expected {_MODEL_WHAT}.")
     try:
         with open(path, encoding="utf-8") as f:
             doc = json.load(f, parse_constant=_reject_constant)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        kind = _motion_kind(path)
+        if kind:
+            raise NotAModelError(f"{path}: this is a {kind}, not a jointsom model; expected {_MODEL_WHAT}.",
+                                 kind=kind) from None
         raise ModelFileError(f"{path}: not valid JSON ({exc}).") from None
     except RecursionError:
         raise ModelFileError(f"{path}: nested too deeply to be a jointsom model.") from None
     if not isinstance(doc, dict):
         raise ModelFileError(f"{path}: expected a JSON object at the top level, got {type(doc).__name__}.")
+    if "format" not in doc and isinstance(doc.get("Frames"), list):
+        kind = "DeepMimic motion clip"
+        raise NotAModelError(f"{path}: this is a {kind}, not a jointsom model; expected {_MODEL_WHAT}.", kind=kind)
     if _field(doc, "format", path) != MODEL_FORMAT:
         raise ModelFileError(f"{path}: field `format` is {doc['format']!r}; expected {MODEL_FORMAT!r}.")
     version = _field(doc, "schema_version", path)
@@ -329,7 +353,7 @@ def load_model(path):
     if kind == "QuaternionSOM":
         model = _som_from_doc(doc, path, "")
     else:
-        model = _learned_from_doc(doc, path)
+        model = _learned_from_doc(doc, path, version)
     source = doc.get("source")
     model.source_ = source if isinstance(source, dict) else None
     return model
@@ -386,26 +410,30 @@ def _som_from_doc(doc, path, where):
     return model
 
 
-def _learned_from_doc(doc, path):
+def _learned_from_doc(doc, path, version):
     from .learned import LearnedConstraint
 
-    som = _som_from_doc(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"), path, "som.")
+    status = _field(doc, "status", path) if version >= 3 else "learned"
+    if status not in ("learned", "static"):
+        raise ModelFileError(f"{path}: field `status` is {status!r}; expected 'learned' or 'static'.")
     params = _typed(_field(doc, "params", path), (dict,), "params", path, "an object")
+    if version >= 3:
+        extra = {k: _typed(_field(params, k, path, "params."), (int, float), f"params.{k}", path, "a number (degrees)")
+                 for k in ("min_spacing", "static_tol")}
+        n_input = _typed(_field(doc, "n_input", path), (int,), "n_input", path, "an integer")
+        spread = _typed(_field(doc, "spread", path), (int, float), "spread", path, "a number (radians)")
+    else:  # schema 2 kept every sample and knew no static joints
+        extra, n_input, spread = {"min_spacing": 0.0}, None, None
+    if status == "static":
+        return _static_from_doc(doc, path, params, extra, n_input, spread)
+    som = _som_from_doc(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"), path, "som.")
     kw = {}
     for k in ("k", "reach", "max_iter"):
         kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
     kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
     kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
-    axis = _array(_field(params, "axis", path, "params."), (3,), "params.axis", path, "3 numbers (the rest axis)")
-    samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
-    if len(samples) == 0:
-        raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
-    with np.errstate(over="ignore", invalid="ignore"):  # huge rows: norm inf, reported below
-        norms = np.linalg.norm(samples, axis=1)
-    if not (np.abs(norms - 1) <= UNIT_TOL).all():
-        i = int(np.argmax(np.abs(norms - 1)))
-        raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "
-                             f"(|norm - 1| <= {UNIT_TOL:g}).")
+    axis = _axis_field(params, path)
+    samples = _samples_field(doc, path)
     owners = _field(doc, "owners", path)
     if not isinstance(owners, list) or len(owners) != len(samples) or not all(
         isinstance(o, int) and not isinstance(o, bool) and 0 <= o < len(som.prototypes_) for o in owners
@@ -415,9 +443,12 @@ def _learned_from_doc(doc, path):
     h = _typed(_field(doc, "h", path), (int, float), "h", path, "a number")
     cal = doc.get("calibration")
     try:
-        model = LearnedConstraint(*som.shape_, **kw, axis=axis, tol=som.tol, random_state=som.seed_)
-        model.axis_ = np.asarray(as_axis_checked(axis))
+        model = LearnedConstraint(*som.shape_, **kw, **extra, axis=axis, tol=som.tol, random_state=som.seed_)
+        model.axis_ = None if axis is None else np.asarray(as_axis_checked(axis))
         model._build(som, np.ascontiguousarray(samples), np.asarray(owners, dtype=np.uint32))
+        model.n_input_ = len(samples) if n_input is None else n_input
+        model.spread_ = _core.quat_spread(np.ascontiguousarray(samples)) if spread is None else float(spread)
+        model.kept_ = np.arange(len(samples)) if n_input is None else _kept_field(doc, path, len(samples), n_input)
     except ValueError as exc:
         raise ModelFileError(f"{path}: {exc}") from None
     if not math.isclose(model.h_, h, rel_tol=1e-9, abs_tol=1e-15):
@@ -425,6 +456,89 @@ def _learned_from_doc(doc, path):
                              "the samples, owners or map were changed after the file was written.")
     model.calibration_ = cal if isinstance(cal, dict) else None
     return model
+
+
+def _axis_field(params, path):
+    axis = _field(params, "axis", path, "params.")
+    return None if axis is None else _array(axis, (3,), "params.axis", path, "3 numbers (the rest axis) or null")
+
+
+def _samples_field(doc, path):
+    samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
+    if len(samples) == 0:
+        raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
+    with np.errstate(over="ignore", invalid="ignore"):  # huge rows: norm inf, reported below
+        norms = np.linalg.norm(samples, axis=1)
+    if not (np.abs(norms - 1) <= UNIT_TOL).all():
+        i = int(np.argmax(np.abs(norms - 1)))
+        raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "
+                             f"(|norm - 1| <= {UNIT_TOL:g}).")
+    return samples
+
+
+def _kept_field(doc, path, n, n_input):
+    kept = doc.get("kept")
+    if kept is None:
+        return None
+    if not (isinstance(kept, list) and len(kept) == n and all(isinstance(k, int) and not isinstance(k, bool) for k in kept)
+            and all(0 <= a < b for a, b in zip(kept, kept[1:])) and (not kept or 0 <= kept[0] and kept[-1] < n_input)):
+        raise ModelFileError(f"{path}: field `kept` must list, ascending, which of the {n_input} input rows are the "
+                             f"{n} samples.")
+    return np.asarray(kept, dtype=np.intp)
+
+
+def _static_from_doc(doc, path, params, extra, n_input, spread):
+    """A static joint's model: its parameters and reference rotations."""
+    from .learned import LearnedConstraint
+
+    kw = {}
+    for k in ("k", "reach", "max_iter"):
+        kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
+    kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
+    kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+    kw["tol"] = _typed(_field(params, "tol", path, "params."), (int, float), "params.tol", path, "a number >= 0")
+    shape = _field(params, "shape", path, "params.")
+    if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(v, int) and not isinstance(v, bool) for v in shape)):
+        raise ModelFileError(f"{path}: field `params.shape` is {shape!r}; expected [rows, cols, layers].")
+    seed = params.get("random_state")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ModelFileError(f"{path}: field `params.random_state` is {seed!r}; expected an integer or null.")
+    axis = _axis_field(params, path)
+    samples = _samples_field(doc, path)
+    try:
+        model = LearnedConstraint(*shape, **kw, **extra, axis=axis, random_state=seed)
+        model.axis_ = None if axis is None else np.asarray(as_axis_checked(axis))
+        tol = float(np.radians(model.static_tol))
+        model._set_static(_core.StaticJoint(np.ascontiguousarray(samples), tol))
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: {exc}") from None
+    if len(model.samples_) != len(samples):
+        raise ModelFileError(f"{path}: field `samples` holds rotations within static_tol / 10 of each other; "
+                             "the file was changed after it was written.")
+    model.n_input_, model.spread_, model.kept_ = n_input, float(spread), None
+    cal = doc.get("calibration")
+    model.calibration_ = cal if isinstance(cal, dict) else None
+    return model
+
+
+_MODEL_WHAT = "a jointsom model (the JSON file that `jointsom fit`, `jointsom fit-motion` or .save() writes)"
+
+
+def _motion_kind(path: Path) -> str | None:
+    """What a file that is not model JSON looks like, if it is a motion
+    file: from its first bytes, else from its suffix."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    first = head.lstrip(b"\xef\xbb\xbf \t\r\n").split(None, 1)[:1]
+    if first == [b"HIERARCHY"]:
+        return "BVH motion file"
+    if head.startswith(b"\x93NUMPY"):
+        return "NPY quaternion track"
+    line = head.lstrip(b"\xef\xbb\xbf").split(b"\n", 1)[0].lower()
+    if all(c in line for c in (b"qx", b"qy", b"qz", b"qw")):
+        return "CSV quaternion track"
+    return {".bvh": "BVH motion file", ".npy": "NPY quaternion track", ".csv": "CSV quaternion track"}.get(
+        path.suffix.lower())
 
 
 def as_axis_checked(axis):

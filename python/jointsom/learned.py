@@ -49,26 +49,54 @@ class LearnedConstraint:
     mode : {"learned", "paper"}
         ``"paper"``: ``correct`` returns the winning prototype (the paper's
         behaviour, unchanged); validity is still the learned one.
-    axis : array_like (3,)
+    axis : array_like (3,) or None
         The limb's rest axis in the joint frame (default +x, the paper's).
         Validity and correction work on whole rotations and do not use it;
         it is kept for the limb-direction views (:meth:`limbs`, plots), the
         swing/twist split and model files. For BVH joints it is the child
         bone's direction (:meth:`jointsom.motion.BvhMotion.rest_axis`).
-    tol, random_state, progress
-        As :class:`QuaternionSOM`. ``tol`` (the map's convergence
-        tolerance, default 0: the paper's rule) matters for large training
-        sets: with about 20 or more samples per node (18,000+ on 30 x 30)
-        the paper's rule rarely holds and the map trains all 10,000 epochs
-        (34 s for 19,000 cone samples here, 150 s for 60,000). About 0.1% of
-        19,000 samples and 1.4% of 60,000 (4% of 200,000) keep changing node
-        at the final learning rate; ``tol=0.02`` stops those two fits at 50
-        and 62 epochs (0.6 s, 1.6 s) with the same ``is_valid`` on 100,000
-        test orientations. On small sets (5,000 and fewer) the paper's rule
-        does stop, and an early stop changes a few corrections.
-
+        None for a joint without one (a leaf such as an eye): everything
+        but :meth:`limbs` and the plots works.
+    min_spacing : float, default=0.01
+        Degrees. Training samples closer than this to an earlier one (as
+        rotations) are dropped before anything is learned
+        (:func:`jointsom_core::fixed::thin`): repeated and near-repeated
+        frames (a joint held still, noise in a file's last digits) say
+        nothing about the range of motion, but would collapse ``h_`` and
+        fill the local hulls with copies. 0 keeps every sample.
+    static_tol : float, default=1.0
+        Degrees. When every training rotation lies within this angle of
+        their mean, the joint does not move in the data and the model is
+        *static* (``status_ == "static"``): a rotation is valid within
+        ``static_tol`` of a recorded one, ``correct`` moves it onto that
+        ball, and no map is trained.
+    tol : float, default=0.02
+        The map's convergence tolerance (see :class:`QuaternionSOM`): the
+        map stops once at most this share of the samples changes node in
+        an epoch. 0 is the paper's rule, which rarely holds with about 20
+        or more samples per node (18,000+ on 30 x 30: about 0.1% of 19,000
+        cone samples and 1.4% of 60,000 keep changing node at the final
+        learning rate), so the map trains all 10,000 epochs. The default
+        stops a 60,000-sample fit at 62 epochs (about 3 s instead of
+        about 90 s) with ``is_valid`` agreeing with the 10,000-epoch fit on
+        all of 100,000 random orientations (``benchmarks/bench_recorded_fit.py``);
+        on small sets it changes a few corrections. Pass ``tol=0`` for the
+        paper's experiments.
+    random_state, progress
+        As :class:`QuaternionSOM`.
     Attributes
     ----------
+    status_ : {"learned", "static"}
+        ``"static"``: see ``static_tol``; then ``som_``, ``owners_`` and
+        ``locality_`` are None, ``h_`` is 0 and ``margin`` is not used.
+    spread_ : float
+        Largest angle (radians) from the mean training rotation to a
+        training rotation.
+    n_input_ : int
+        Rotations passed to ``fit`` (before thinning).
+    kept_ : ndarray of int or None
+        Which of them are ``samples_`` (ascending row indices); None for a
+        static model.
     som_ : QuaternionSOM
     h_ : float
         Median nearest-neighbour angle of the training samples (radians).
@@ -78,14 +106,18 @@ class LearnedConstraint:
         ``k``-th nearest neighbour. A query farther than this from every
         sample is outside.
     samples_ : ndarray (n, 4)
-        The training orientations (unit, signs aligned), scalar-last.
+        The training orientations (unit, signs aligned to one hemisphere,
+        thinned to ``min_spacing``), scalar-last. Static: the recorded
+        rotations thinned to ``static_tol / 10``.
     calibration_ : dict or None
         What :meth:`calibrate` measured.
     """
 
     def __init__(self, rows=30, cols=30, layers=1, *, k=16, margin=0.5, reach=4, max_iter=16,
-                 mode="learned", axis=X_AXIS, tol=0.0, random_state=None, progress=False):
+                 mode="learned", axis=X_AXIS, tol=0.02, min_spacing=0.01, static_tol=1.0, random_state=None,
+                 progress=False):
         self.rows, self.cols, self.layers = rows, cols, layers
+        self.min_spacing, self.static_tol = min_spacing, static_tol
         self.tol = tol
         self.k, self.margin, self.reach, self.max_iter = k, margin, reach, max_iter
         self.mode = mode
@@ -93,8 +125,8 @@ class LearnedConstraint:
         self.random_state = random_state
         self.progress = progress
 
-    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "tol", "random_state",
-               "progress")
+    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "tol", "min_spacing",
+               "static_tol", "random_state", "progress")
 
     def get_params(self, deep=True):
         return {k: getattr(self, k) for k in self._PARAMS}
@@ -107,8 +139,9 @@ class LearnedConstraint:
         return self
 
     def __repr__(self):
+        axis = None if self.axis is None else tuple(as_axis(self.axis))
         return (f"LearnedConstraint({self.rows}, {self.cols}, {self.layers}, k={self.k}, margin={self.margin!r}, "
-                f"mode={self.mode!r}, axis={tuple(as_axis(self.axis))})")
+                f"mode={self.mode!r}, axis={axis})")
 
     def fit(self, q, y=None, *, scalar_first: bool = False):
         """Learn the region from valid orientations ``q`` (scalar-last unless
@@ -118,9 +151,20 @@ class LearnedConstraint:
         reach = check_int(self.reach, "reach", 0)
         max_iter = check_int(self.max_iter, "max_iter", 1)
         check_choice(self.mode, "mode", {"learned", "paper"})
-        self.axis_ = np.asarray(as_axis(self.axis))
+        min_spacing = check_float(self.min_spacing, "min_spacing", 0.0, 90.0)
+        static_tol = check_float(self.static_tol, "static_tol", 0.0, 90.0, lo_open=True)
+        self.axis_ = None if self.axis is None else np.asarray(as_axis(self.axis))
         data, _ = as_quats(q, scalar_first=scalar_first)
-        data = align_hemisphere(data)
+        data = np.ascontiguousarray(align_hemisphere(data))
+        self.n_input_ = len(data)
+        self.spread_ = _core.quat_spread(data)
+        self.calibration_ = None
+        if self.spread_ <= np.radians(static_tol):
+            self._set_static(_core.StaticJoint(data, float(np.radians(static_tol))))
+            self.kept_ = None
+            return self
+        self.kept_ = _core.quat_thin(data, float(np.radians(min_spacing))).astype(np.intp)
+        data = np.ascontiguousarray(data[self.kept_])
         som = QuaternionSOM(self.rows, self.cols, self.layers, tol=self.tol, random_state=self.random_state,
                             progress=self.progress).fit(data)
         owners = np.ascontiguousarray(som.training_winners_, dtype=np.uint32)
@@ -128,8 +172,20 @@ class LearnedConstraint:
         self.calibration_ = None
         return self
 
+    def _set_static(self, inner):
+        """The state of a static model (see ``static_tol``)."""
+        self._inner = inner
+        self.status_ = "static"
+        self.som_ = None
+        self.samples_ = inner.refs()
+        self.owners_ = None
+        self.h_ = 0.0
+        self.locality_ = None
+        self.n_features_in_ = 4
+
     def _build(self, som, data, owners):
         """The Rust index from a trained map, the samples and their nodes."""
+        self.status_ = "learned"
         self._inner = _core.Learned(som._som, np.ascontiguousarray(data), owners, int(self.k), float(self.margin),
                                     int(self.reach), int(self.max_iter))
         self.som_ = som
@@ -143,7 +199,7 @@ class LearnedConstraint:
         inner = getattr(self, "_inner", None)
         if inner is None:
             raise NotFittedError("This LearnedConstraint is not fitted yet; call fit(q) first.")
-        if inner.margin != self.margin:
+        if self.status_ == "learned" and inner.margin != self.margin:
             inner.set_margin(check_float(self.margin, "margin", 0.0, None))
         return inner
 
@@ -153,13 +209,19 @@ class LearnedConstraint:
         <= margin * h_``, so one call gives validity for every margin."""
         inner = self._fitted()
         arr, single = as_quats(q, scalar_first=scalar_first)
-        d = inner.hull_distance(arr)
+        if self.status_ == "static":  # the angle to the nearest recorded rotation
+            d = np.maximum(inner.signed_distance(arr) + inner.tol, 0.0)
+        else:
+            d = inner.hull_distance(arr)
         return output_rows(np.degrees(d) if degrees else d, single)
 
     def limbs(self, q=None, *, scalar_first: bool = False):
         """Limb directions (the rest axis rotated) of ``q``, or of the
         training samples when ``q`` is None."""
         self._fitted()
+        if self.axis_ is None:
+            raise InvalidParameterError("This LearnedConstraint has no rest axis (axis=None, e.g. a leaf joint); limb "
+                                        "directions need one: refit with axis=(x, y, z), or pass --axis X,Y,Z.")
         arr = self.samples_ if q is None else as_quats(q, scalar_first=scalar_first)[0]
         return _core.quat_to_limbs(np.ascontiguousarray(arr), tuple(self.axis_))
 
@@ -179,15 +241,23 @@ class LearnedConstraint:
         """
         self._fitted()
         recall = check_float(recall, "recall", 0.0, 1.0, lo_open=True)
+        if self.status_ == "static":
+            # Nothing to calibrate: validity is within static_tol.
+            self.calibration_ = {"recall": recall, "parts": 0, "split": "static joint", "margin": self.margin,
+                                 "margin_deg": float(self.static_tol), "held_out": 0}
+            return self
         n = len(self.samples_)
         if groups is None:
             folds = check_int(folds, "folds", 2, n)
             labels = np.arange(n) * folds // n
         else:
             labels = np.asarray(groups)
+            if labels.shape == (self.n_input_,) and self.n_input_ != n and self.kept_ is not None:
+                labels = labels[self.kept_]  # one label per row given to fit: keep the kept rows'
             if labels.shape != (n,):
                 raise InvalidParameterError(
-                    f"groups has shape {labels.shape}; expected one label per training sample ({n},)."
+                    f"groups has shape {labels.shape}; expected one label per row given to fit ({self.n_input_},) "
+                    f"or per kept training sample ({n},)."
                 )
             if len(np.unique(labels)) < 2:
                 raise InvalidParameterError("groups holds one label; calibration needs at least two parts to hold out.")
@@ -199,7 +269,13 @@ class LearnedConstraint:
                 continue
             part = LearnedConstraint(**{**self.get_params(), "random_state": base + 1 + i, "progress": False})
             part.fit(self.samples_[~held])
-            scores.append(part._inner.hull_distance(np.ascontiguousarray(self.samples_[held])) / part.h_)
+            # A part that is static on its own (or has no spacing) is
+            # measured in the whole model's h.
+            h = part.h_ if part.status_ == "learned" and part.h_ > 0 else self.h_
+            if not h > 0:
+                raise InvalidParameterError("the training samples have no spacing (h = 0), so a margin in units of h "
+                                            "is undefined; fit with min_spacing > 0 (the default drops repeats).")
+            scores.append(part.hull_distance(self.samples_[held]) / h)
         s = np.concatenate(scores)
         self.margin = float(np.quantile(s, recall, method="higher"))
         self.calibration_ = {
@@ -207,6 +283,7 @@ class LearnedConstraint:
             "parts": len(scores),
             "split": "groups" if groups is not None else f"{folds} contiguous blocks",
             "margin": self.margin,
+            "margin_deg": float(np.degrees(self.margin * self.h_)),
             "held_out": int(len(s)),
         }
         self._fitted()
@@ -241,7 +318,7 @@ class LearnedConstraint:
     def is_valid(self, q, *, scalar_first: bool = False):
         """Whether each orientation is inside the learned region."""
         inner = self._fitted()
-        if (one := one_quat(q, scalar_first)) is not None:
+        if self.status_ == "learned" and (one := one_quat(q, scalar_first)) is not None:
             r = inner.is_valid_one(one, UNIT_TOL)
             if r is not None:
                 return np.bool_(r)
@@ -260,9 +337,9 @@ class LearnedConstraint:
         crossed earlier, up to about ``0.7 * h_`` deeper: the answer is
         valid, but not the nearest valid point."""
         inner = self._fitted()
-        if self.mode == "paper":
+        if self.mode == "paper" and self.status_ == "learned":
             return self.som_.correct(q, scalar_first=scalar_first)
-        if (one := one_quat(q, scalar_first)) is not None:
+        if self.status_ == "learned" and (one := one_quat(q, scalar_first)) is not None:
             r = inner.correct_one(one, UNIT_TOL)
             if r is not None:
                 return r
@@ -274,7 +351,8 @@ class LearnedConstraint:
         outside, the distance to the margin-inflated local hull; inside,
         minus the margin and the angle to the nearest boundary sample (so it
         falls with depth and serves as a soft penalty). Accurate to about
-        ``h_``."""
+        ``h_``. Static: the angle to the nearest recorded rotation minus
+        ``static_tol``."""
         inner = self._fitted()
         arr, single = as_quats(q, scalar_first=scalar_first)
         d = inner.signed_distance(arr)

@@ -14,23 +14,22 @@ with the line number.
 
 from __future__ import annotations
 
+import difflib
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import _core
-from .errors import DataFileError
+from .errors import MotionFileError, RestAxisWarning, UnknownJointError
 
 __all__ = [
-    "MotionFileError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic", "DEEPMIMIC_JOINTS",
-    "DEEPMIMIC_REST_AXES", "JointTrack", "load_joint", "MOTION_FORMATS", "infer_format",
+    "MotionFileError", "UnknownJointError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic",
+    "DEEPMIMIC_JOINTS", "DEEPMIMIC_REST_AXES", "JointTrack", "load_joint", "MOTION_FORMATS", "infer_format",
+    "joint_names",
 ]
-
-
-class MotionFileError(DataFileError):
-    """A motion file that does not follow its format (with the line number)."""
 
 
 _AXES = {"Xrotation": 0, "Yrotation": 1, "Zrotation": 2}
@@ -65,9 +64,7 @@ class BvhMotion:
         for j in self.joints:
             if j.name == name:
                 return j
-        raise MotionFileError(
-            f"{self.path}: no joint named {name!r}; the file has: {', '.join(self.joint_names)}."
-        )
+        raise _unknown_joint(f"{self.path}: no joint named {name!r}", name, self.joint_names, "the file has")
 
     def euler_degrees(self, name: str) -> tuple[str, np.ndarray]:
         """(axis order such as "ZYX", angles (n_frames, k) in degrees) of a joint."""
@@ -92,20 +89,146 @@ class BvhMotion:
         return q
 
     def rest_axis(self, name: str) -> np.ndarray:
-        """The child bone's direction in the joint's frame (first child
-        joint, or the End Site), normalised."""
+        """The bone's direction in the joint's frame, normalised: towards
+        the child chosen by :meth:`rest_axis_choice`.
+
+        Raises
+        ------
+        MotionFileError
+            A joint without a child bone of non-zero length (a leaf such
+            as an eye): it has no direction; pass one explicitly.
+        """
+        choice = self.rest_axis_choice(name)
+        if choice is None:
+            raise MotionFileError(f"{self.path}: joint {name!r} has no child bone with a non-zero offset, so it has no "
+                                  "rest axis; give one (--axis X,Y,Z) or fit without (the rotations need none).")
+        return choice.axis
+
+    def rest_axis_choice(self, name: str) -> "RestAxis | None":
+        """Which child bone the joint points at, or None for a leaf.
+
+        The child with the longest offset: twist and "share" helper bones
+        sit at the joint itself (offsets of about 1e-4), so the longest
+        child is the next real joint of the chain (an upper arm's forearm,
+        not its twist bone). A child shorter than 1e-3 of the file's
+        longest offset is looked through: its own children count, at their
+        offsets from it (a head's facial bone at the head, with the eyes
+        and jaw below it). An End Site counts as a child. On lengths within
+        1%, the child with more joints below it wins (a chain over a
+        helper).
+
+        When other children at least 75% as long point more than 15
+        degrees away (a hand's fingers, a chest's neck and clavicles, a
+        pelvis's thighs), the choice is *ambiguous*: the axis is then the
+        mean direction of that group (``alternatives`` names the others),
+        the bone's overall direction rather than one finger's.
+        """
         j = self.joint(name)
-        off = self.joints[j.children[0]].offset if j.children else j.end_site
-        m = None if off is None else float(np.abs(off).max())
-        if off is None or not m > 0:
-            raise MotionFileError(f"{self.path}: joint {name!r} has no child bone with a non-zero offset.")
-        off = off / m  # scale first: huge offsets must not overflow the norm
-        return off / np.linalg.norm(off)
+        tiny = 1e-3 * self._longest_offset()
+        kids = []  # (name, offset from the joint, joints below it)
+        todo = [(c, np.zeros(3)) for c in j.children]
+        while todo:
+            c, base = todo.pop(0)
+            off = base + np.asarray(self.joints[c].offset, float)
+            below = self.joints[c]
+            if np.isfinite(off).all() and float(np.abs(off).max()) <= tiny and (below.children or below.end_site is not None):
+                todo.extend((g, off) for g in below.children)
+                if below.end_site is not None:
+                    kids.append((f"{below.name} End Site", off + np.asarray(below.end_site, float), 0))
+                continue
+            kids.append((below.name, off, self._descendants(c)))
+        if j.end_site is not None:
+            kids.append(("End Site", np.asarray(j.end_site, float), 0))
+        # Scale first: huge offsets must not overflow the norm.
+        scale = max((float(np.abs(o).max()) for _, o, _ in kids), default=0.0)
+        if not scale > 0 or not np.isfinite(scale):
+            return None
+        lengths = [float(np.linalg.norm(o / scale)) for _, o, _ in kids]
+        dirs = [o / scale / n if n > 0 else o * 0 for (_, o, _), n in zip(kids, lengths)]
+        longest = max(lengths)
+        best = max(range(len(kids)), key=lambda i: (lengths[i] >= 0.99 * longest, kids[i][2], lengths[i], -i))
+        axis = dirs[best]
+        group = [i for i in range(len(kids)) if i != best and lengths[i] >= 0.75 * lengths[best]
+                 and np.degrees(np.arccos(np.clip(float(dirs[i] @ axis), -1.0, 1.0))) > 15.0]
+        if group:
+            mean = np.sum([dirs[i] for i in range(len(kids)) if lengths[i] >= 0.75 * lengths[best]], axis=0)
+            if np.linalg.norm(mean) > 1e-6:
+                axis = mean / np.linalg.norm(mean)
+        return RestAxis(axis=axis, child=kids[best][0], alternatives=[kids[i][0] for i in group])
+
+    def _longest_offset(self) -> float:
+        offs = [j.offset for j in self.joints] + [j.end_site for j in self.joints if j.end_site is not None]
+        vals = [float(np.abs(o).max()) for o in offs if np.isfinite(o).all()]
+        return max(vals, default=0.0)
+
+    def _descendants(self, index: int) -> int:
+        todo, n = list(self.joints[index].children), 0
+        while todo:
+            n += 1
+            todo.extend(self.joints[todo.pop()].children)
+        return n
+
+    def rest_axis_note(self, name: str) -> str:
+        """How the rest axis of ``name`` was chosen, for messages."""
+        c = self.rest_axis_choice(name)
+        if c is None:
+            return "no child bone (a leaf): no rest axis"
+        if c.alternatives:
+            return f"the mean direction of {c.child}, {', '.join(c.alternatives)} and their like (ambiguous)"
+        return f"towards {c.child}"
 
 
-def _read_text(path) -> str:
-    """The file as UTF-8 text; other bytes give a MotionFileError with the line."""
+@dataclass
+class RestAxis:
+    """A BVH joint's rest axis and where it came from."""
+
+    axis: np.ndarray
+    #: The child joint's name (or "End Site").
+    child: str
+    #: Other children about as long that point elsewhere (empty: clear);
+    #: when there are any, ``axis`` is the group's mean direction.
+    alternatives: list[str]
+
+
+#: Joint lists up to this long are printed in full in an unknown-joint error.
+_LIST_MAX = 12
+
+
+def _unknown_joint(head: str, name: str, names: list[str], has: str) -> UnknownJointError:
+    """The error for a joint name that is not in ``names``: close names
+    first (one that differs only in case before any other), the whole list
+    only when it is short (a Character Creator rig has about 100 joints)."""
+    by_lower = {}
+    for n in names:
+        by_lower.setdefault(n.lower(), n)
+    key = str(name).lower()
+    same_case = [n for n in names if n.lower() == key]
+    close = [by_lower[m] for m in difflib.get_close_matches(key, list(by_lower), n=3, cutoff=0.6)]
+    suggestions = same_case or close  # a name that differs only in case is the answer; offer it alone
+    msg = head
+    if suggestions:
+        quoted = [repr(s) for s in suggestions]
+        msg += f"; did you mean {' or '.join([', '.join(quoted[:-1]), quoted[-1]] if len(quoted) > 1 else quoted)}?"
+        if same_case:
+            msg += " (joint names are case-sensitive)"
+        msg += f" {has[0].upper()}{has[1:]}"
+    else:
+        msg += f"; {has}"
+    if len(names) <= _LIST_MAX:
+        msg += f": {', '.join(names)}."
+    else:
+        msg += (f" {len(names)} joints; list them with --list-joints (in Python: "
+                "jointsom.motion.joint_names(path)).")
+    return UnknownJointError(msg, joint=name, available=names, suggestions=suggestions)
+
+
+def _read_text(path, what: str = "a motion file") -> str:
+    """The file as UTF-8 text; other bytes give a MotionFileError with the
+    line, an empty (or blank) file one that says so."""
     data = Path(path).read_bytes()
+    if not data.strip():
+        raise MotionFileError(f"{path}: the file is empty{'' if not data else ' (only white space)'}; "
+                              f"expected {what}.")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -116,9 +239,9 @@ def _read_text(path) -> str:
 
 
 class _Lines:
-    def __init__(self, path):
+    def __init__(self, path, what):
         self.path = path
-        self.lines = _read_text(path).splitlines()
+        self.lines = _read_text(path, what).splitlines()
         self.i = 0
 
     def error(self, msg, line=None):
@@ -163,11 +286,13 @@ def read_bvh(path) -> BvhMotion:
     Raises
     ------
     MotionFileError
-        Truncated files, bad keywords, wrong channel counts, non-numeric
-        values, with the line number.
+        Empty or truncated files, bad keywords, a joint without its OFFSET
+        or CHANNELS line, wrong channel counts, non-numeric values, a
+        ``Frames:`` count that differs from the rows that follow; with the
+        line number (and the joint, where there is one).
     """
     path = Path(path)
-    lines = _Lines(path)
+    lines = _Lines(path, "a BVH file (HIERARCHY, then MOTION)")
     if lines.next_tokens("HIERARCHY") != ["HIERARCHY"]:
         raise lines.error("expected HIERARCHY")
     joints: list[BvhJoint] = []
@@ -178,28 +303,41 @@ def read_bvh(path) -> BvhMotion:
         if len(toks) < 2:
             raise lines.error(f"expected a joint name after {toks[0]}")
         j = BvhJoint(name=" ".join(toks[1:]), parent=parent, offset=np.zeros(3), channels=[])
+        declared = lines.i
         idx = len(joints)
         joints.append(j)
         if lines.next_tokens("{") != ["{"]:
             raise lines.error("expected {")
+        # The format's order, which every writer follows: OFFSET, CHANNELS,
+        # then the children. A missing line is an error, never a default
+        # (a zero offset would surface later as another joint's problem).
+        t = lines.next_tokens(f"the OFFSET of joint {j.name!r}")
+        if t[0] != "OFFSET":
+            raise lines.error(f"joint {j.name!r} (line {declared}) has no OFFSET line: expected 'OFFSET X Y Z' "
+                              f"first in its braces, got {' '.join(t)!r}")
+        j.offset = _finite(lines, _floats(lines, t[1:], 3, "OFFSET"), "OFFSET")
+        t = lines.next_tokens(f"the CHANNELS of joint {j.name!r}")
+        if t[0] != "CHANNELS":
+            raise lines.error(f"joint {j.name!r} (line {declared}) has no CHANNELS line: expected 'CHANNELS N ...' "
+                              f"after its OFFSET, got {' '.join(t)!r}")
+        try:
+            k = int(t[1])
+        except (IndexError, ValueError):
+            raise lines.error("expected a channel count after CHANNELS") from None
+        names = t[2:]
+        if len(names) != k:
+            raise lines.error(f"CHANNELS says {k} channels but names {len(names)}")
+        for c in names:
+            if c not in _AXES and c not in _POSITIONS:
+                raise lines.error(f"unknown channel {c!r}; expected X/Y/Z position or rotation")
+        j.channels = names
+        j.first_channel = n_channels
+        n_channels += k
         while True:
-            t = lines.next_tokens("OFFSET, CHANNELS, JOINT, End Site or }")
-            if t[0] == "OFFSET":
-                j.offset = _finite(lines, _floats(lines, t[1:], 3, "OFFSET"), "OFFSET")
-            elif t[0] == "CHANNELS":
-                try:
-                    k = int(t[1])
-                except (IndexError, ValueError):
-                    raise lines.error("expected a channel count after CHANNELS") from None
-                names = t[2:]
-                if len(names) != k:
-                    raise lines.error(f"CHANNELS says {k} channels but names {len(names)}")
-                for c in names:
-                    if c not in _AXES and c not in _POSITIONS:
-                        raise lines.error(f"unknown channel {c!r}; expected X/Y/Z position or rotation")
-                j.channels = names
-                j.first_channel = n_channels
-                n_channels += k
+            t = lines.next_tokens(f"JOINT, End Site or }} in joint {j.name!r}")
+            if t[0] in ("OFFSET", "CHANNELS"):
+                raise lines.error(f"a second {t[0]} line in joint {j.name!r} (line {declared}); expected one, "
+                                  "before the joint's children")
             elif t[0] == "JOINT":
                 j.children.append(len(joints))
                 parse_joint(t, idx)
@@ -208,7 +346,7 @@ def read_bvh(path) -> BvhMotion:
                     raise lines.error("expected {")
                 o = lines.next_tokens("OFFSET")
                 if o[0] != "OFFSET":
-                    raise lines.error("expected OFFSET in End Site")
+                    raise lines.error(f"expected OFFSET in the End Site of joint {j.name!r}")
                 j.end_site = _finite(lines, _floats(lines, o[1:], 3, "OFFSET"), "OFFSET")
                 if lines.next_tokens("}") != ["}"]:
                     raise lines.error("expected } closing End Site")
@@ -227,15 +365,31 @@ def read_bvh(path) -> BvhMotion:
     t = lines.next_tokens("Frames:")
     if len(t) != 2 or t[0] != "Frames:" or not t[1].isdigit():
         raise lines.error("expected 'Frames: N'")
-    n_frames = int(t[1])
+    n_frames, count_line = int(t[1]), lines.i
     t = lines.next_tokens("Frame Time:")
     if t[:2] != ["Frame", "Time:"] or len(t) != 3 or not _is_number(t[2]):
         raise lines.error("expected 'Frame Time: SECONDS'")
     frame_time = float(t[2])
+    first_frame = None
     frames = np.empty((n_frames, n_channels))
     for f in range(n_frames):
-        toks = lines.next_tokens(f"frame {f + 1} of {n_frames}")
+        try:
+            toks = lines.next_tokens(f"frame {f + 1} of {n_frames}")
+        except MotionFileError:
+            raise lines.error(f"the file ends early (truncated): the header (line {count_line}) says Frames: "
+                              f"{n_frames} but only {f} frame rows follow; the file was cut short or the count is "
+                              f"wrong", len(lines.lines)) from None
         frames[f] = _floats(lines, toks, n_channels, f"frame {f + 1} ({n_channels} channels)")
+        first_frame = first_frame or lines.i
+    rest = [(i + 1, line.split()) for i, line in enumerate(lines.lines[lines.i:], start=lines.i) if line.strip()]
+    if rest:
+        rows = all(len(t) == n_channels and all(map(_is_number, t)) for _, t in rest)
+        if rows:
+            n = n_frames + len(rest)
+            raise lines.error(f"the header says Frames: {n_frames} but {n} frame rows follow (lines "
+                              f"{first_frame or rest[0][0]} to {rest[-1][0]}); set it to Frames: {n}", count_line)
+        raise lines.error(f"unexpected {' '.join(rest[0][1])[:40]!r} after the last of the {n_frames} frames that "
+                          f"the header (line {count_line}) announces; expected the end of the file", rest[0][0])
     if not np.isfinite(frames).all():
         r = int(np.flatnonzero(~np.isfinite(frames).all(axis=1))[0])
         raise MotionFileError(f"{path}: frame {r + 1} holds a non-finite value.")
@@ -266,22 +420,28 @@ def read_deepmimic(path, joint: str) -> np.ndarray:
     Raises
     ------
     MotionFileError
-        Not JSON, no "Frames", a frame of the wrong width or with
-        non-numbers, an unknown joint.
+        An empty file, not JSON, a jointsom model instead of a clip, no
+        "Frames", a frame of the wrong width or with non-numbers.
+    UnknownJointError
+        A joint the humanoid3d layout does not have (a ``MotionFileError``).
     """
     path = Path(path)
-    if joint not in DEEPMIMIC_JOINTS:
-        raise MotionFileError(f"{path}: no joint {joint!r} in the DeepMimic humanoid; expected one of "
-                              f"{', '.join(DEEPMIMIC_JOINTS)}.")
+    what = 'a DeepMimic clip (JSON with a "Frames" list)'
     try:
-        doc = json.loads(_read_text(path))
+        doc = json.loads(_read_text(path, what))
     except RecursionError:
         raise MotionFileError(f"{path}: nested too deeply to be a DeepMimic clip.") from None
     except json.JSONDecodeError as exc:
-        raise MotionFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg}).") from None
+        raise MotionFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg}); expected {what}.") from None
+    if isinstance(doc, dict) and doc.get("format") == "jointsom-model":
+        raise MotionFileError(f"{path}: this is a jointsom model, not a motion clip; expected {what}. Commands "
+                              "that take both name the model first: jointsom check MODEL FILE...")
     frames = doc.get("Frames") if isinstance(doc, dict) else None
     if not isinstance(frames, list) or not frames:
         raise MotionFileError(f"{path}: expected a JSON object with a non-empty \"Frames\" list.")
+    if joint not in DEEPMIMIC_JOINTS:
+        raise _unknown_joint(f"{path}: no joint {joint!r} in the DeepMimic humanoid", joint, list(DEEPMIMIC_JOINTS),
+                             "its joints are")
     for i, fr in enumerate(frames):
         if not isinstance(fr, list) or len(fr) != _DEEPMIMIC_WIDTH:
             n = len(fr) if isinstance(fr, list) else type(fr).__name__
@@ -311,6 +471,27 @@ def infer_format(path) -> str:
     )
 
 
+def joint_names(path, format: str | None = None) -> list[str]:
+    """The joint names a motion file offers, in file order: every BVH
+    joint, the humanoid3d joints for a DeepMimic clip (:data:`DEEPMIMIC_JOINTS`),
+    none for a CSV or NPY quaternion track (one track, no joints).
+
+    Raises
+    ------
+    MotionFileError
+        Unknown format, or a BVH file that does not parse.
+    """
+    fmt = format or infer_format(path)
+    if fmt not in MOTION_FORMATS:
+        raise MotionFileError(f"unknown motion format {fmt!r}; expected one of {', '.join(MOTION_FORMATS)}.")
+    if fmt == "bvh":
+        return read_bvh(path).joint_names
+    if fmt == "deepmimic":
+        read_deepmimic(path, "root")  # the layout is fixed; the file must still be a clip
+        return list(DEEPMIMIC_JOINTS)
+    return []
+
+
 @dataclass
 class JointTrack:
     """One joint's rotations from one or more motion files, concatenated.
@@ -328,6 +509,9 @@ class JointTrack:
     file_index: np.ndarray
     frame: np.ndarray
     rest_axis: np.ndarray | None
+    #: How a BVH rest axis was chosen (``"towards CC_Base_R_Forearm"``;
+    #: see :meth:`BvhMotion.rest_axis_choice`), else None.
+    rest_axis_note: str | None = None
 
     def metadata(self) -> dict:
         return {
@@ -336,6 +520,7 @@ class JointTrack:
             "formats": self.formats,
             "frames": int(len(self.quaternions)),
             "rest_axis": None if self.rest_axis is None else [float(v) for v in self.rest_axis],
+            "rest_axis_note": self.rest_axis_note,
         }
 
 
@@ -356,8 +541,11 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
         NPY rows are ``(w, x, y, z)``.
 
     The rest axis is the BVH child bone's direction (all BVH files must
-    agree), the humanoid3d one for DeepMimic (:data:`DEEPMIMIC_REST_AXES`),
-    None for CSV/NPY tracks.
+    agree; see :meth:`BvhMotion.rest_axis_choice`, which warns with a
+    :class:`~jointsom.errors.RestAxisWarning` when several children
+    qualify), the humanoid3d one for DeepMimic
+    (:data:`DEEPMIMIC_REST_AXES`), None for CSV/NPY tracks and for joints
+    without a child bone (leaves such as eyes: the rotations need no axis).
 
     Raises
     ------
@@ -376,7 +564,7 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
         raise MotionFileError("no motion files given; expected at least one .bvh, DeepMimic, .csv or .npy file.")
     if format is not None and format not in MOTION_FORMATS:
         raise MotionFileError(f"unknown motion format {format!r}; expected one of {', '.join(MOTION_FORMATS)}.")
-    qs, fmts, axis, axis_from = [], [], None, None
+    qs, fmts, axis, axis_from, note = [], [], None, None, None
     for p in paths:
         fmt = format or infer_format(p)
         fmts.append(fmt)
@@ -386,7 +574,15 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
         if fmt == "bvh":
             m = read_bvh(p)
             q = m.local_quaternions(joint)
-            this_axis = m.rest_axis(joint)
+            choice = m.rest_axis_choice(joint)
+            this_axis = None if choice is None else choice.axis
+            if note is None:
+                note = m.rest_axis_note(joint)
+                if choice is not None and choice.alternatives:
+                    warnings.warn(f"{p}: joint {joint!r} has several child bones about as long pointing different ways "
+                                  f"({', '.join([choice.child, *choice.alternatives])}); its rest axis is their mean "
+                                  f"direction {np.round(choice.axis, 4).tolist()}. Pass --axis X,Y,Z (axis=...) to "
+                                  "choose another.", RestAxisWarning, stacklevel=2)
         elif fmt == "deepmimic":
             q = read_deepmimic(p, joint)
             a = DEEPMIMIC_REST_AXES.get(joint)
@@ -413,4 +609,5 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
         file_index=np.repeat(np.arange(len(paths)), lengths),
         frame=np.concatenate([np.arange(n) for n in lengths]),
         rest_axis=axis,
+        rest_axis_note=note,
     )

@@ -1,7 +1,10 @@
-"""Time-bounded fuzzing session: ``python -m tests.fuzz.run TARGET|all
---seconds N [--seed S]``. Prints examples run and failures; a failing
-input is saved under tests/fuzz/corpus/found/ (fix the bug, keep the file:
-it becomes a regression seed)."""
+"""Fuzzing session: ``python -m tests.fuzz.run TARGET|all --seconds N
+[--seed S]`` for a long manual run bounded by time, or ``--examples N``
+for a fixed number of inputs per target (what the test suite runs, so
+that what it tests does not depend on the machine's speed). Prints
+examples run and failures; a failing input is saved under
+tests/fuzz/corpus/found/ (fix the bug, keep the file: it becomes a
+regression seed)."""
 
 from __future__ import annotations
 
@@ -16,17 +19,25 @@ from hypothesis import HealthCheck, Phase, given, seed, settings
 from tests.fuzz.fuzzers import CORPUS, TARGETS, mutated, seeds
 
 
-def fuzz(name: str, seconds: float, base_seed: int = 0, chunk: int = 200) -> dict:
+def fuzz(name: str, seconds: float | None = None, base_seed: int = 0, chunk: int = 200, *,
+         examples: int | None = None) -> dict:
+    """Run target ``name`` on mutated seeds, in chunks of ``chunk`` inputs
+    (chunk ``i`` seeded by ``base_seed`` and ``i``), until ``seconds`` have
+    passed or, given ``examples`` instead, until that many inputs ran (the
+    same inputs on every machine)."""
+    if (seconds is None) == (examples is None):
+        raise ValueError("give either seconds or examples")
     fn, suffixes = TARGETS[name]
     pool = seeds(suffixes)
-    deadline = time.monotonic() + seconds
+    deadline = None if seconds is None else time.monotonic() + seconds
     stats = {"target": name, "examples": 0, "chunks": 0, "failures": []}
     kinds = set()
     i = 0
-    while time.monotonic() < deadline:
+    while (time.monotonic() < deadline) if deadline is not None else (stats["examples"] < examples):
         seen = []
+        size = chunk if examples is None else min(chunk, examples - stats["examples"])
 
-        @settings(max_examples=chunk, deadline=None, database=None, phases=[Phase.generate, Phase.shrink],
+        @settings(max_examples=size, deadline=None, database=None, phases=[Phase.generate, Phase.shrink],
                   suppress_health_check=list(HealthCheck))
         @seed(base_seed * 1_000_003 + i)
         @given(mutated(pool))
@@ -52,6 +63,8 @@ def fuzz(name: str, seconds: float, base_seed: int = 0, chunk: int = 200) -> dic
         stats["examples"] += len(seen)
         stats["chunks"] += 1
         i += 1
+        if not seen:  # nothing generated: more chunks would not run either
+            break
     return stats
 
 
@@ -66,14 +79,18 @@ def save(name, suffix, data):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("target", choices=[*TARGETS, "all"])
-    ap.add_argument("--seconds", type=float, default=60)
+    budget = ap.add_mutually_exclusive_group()
+    budget.add_argument("--seconds", type=float, help="run each target this long (default 60)")
+    budget.add_argument("--examples", type=int, help="run each target on this many inputs")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    if a.seconds is None and a.examples is None:
+        a.seconds = 60.0
     names = list(TARGETS) if a.target == "all" else [a.target]
     bad = 0
     for n in names:
         t0 = time.monotonic()
-        s = fuzz(n, a.seconds, a.seed)
+        s = fuzz(n, a.seconds, a.seed, examples=a.examples)
         print(f"{n}: {s['examples']} examples in {time.monotonic() - t0:.0f} s, {len(s['failures'])} failure(s)")
         bad += len(s["failures"])
     return 1 if bad else 0

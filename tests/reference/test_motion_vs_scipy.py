@@ -1,4 +1,7 @@
-"""Motion readers on every shared file, cross-checked against scipy."""
+"""Motion readers cross-checked against scipy: on every shared file (when
+``../shared/data`` is present) and on the in-tree fixtures in
+``tests/data`` (always). The Euler angles given to scipy are read from the
+file text here, not taken from the reader."""
 
 import json
 import re
@@ -12,26 +15,59 @@ import jointsom.motion as motion
 from tests.conftest import assert_quaternion_equal
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap"
-BVH = sorted(DATA.glob("**/*.bvh"))
-CLIPS = sorted(p for p in DATA.glob("deepmimic/humanoid3d_*.txt") if "character" not in p.name)
+FIXTURES = Path(__file__).resolve().parents[1] / "data"
+SHARED_BVH = sorted(DATA.glob("**/*.bvh"))
+BVH = [FIXTURES / "mixed_orders.bvh", *SHARED_BVH]
+SHARED_CLIPS = sorted(p for p in DATA.glob("deepmimic/humanoid3d_*.txt") if "character" not in p.name)
+CLIPS = [FIXTURES / "tiny_deepmimic.txt", *SHARED_CLIPS]
 
-pytestmark = pytest.mark.skipif(not BVH, reason="../shared/data is not present")
+needs_shared = pytest.mark.skipif(not SHARED_BVH, reason="../shared/data is not present")
+
+
+def _channels_and_frames(path):
+    """Each joint's (name, channel names, first column), from the CHANNELS
+    lines in file order, and the frame rows: a plain second reading of the
+    file, independent of jointsom's parser."""
+    text = path.read_text()
+    head, body = re.split(r"^\s*MOTION\s*$", text, maxsplit=1, flags=re.M)
+    joints, column, name = [], 0, None
+    for line in head.splitlines():
+        toks = line.split()
+        if toks[:1] in (["ROOT"], ["JOINT"]):
+            name = " ".join(toks[1:])
+        elif toks[:1] == ["CHANNELS"]:
+            joints.append((name, toks[2:], column))
+            column += int(toks[1])
+    rows = body.splitlines()
+    first = next(i for i, line in enumerate(rows) if line.split()[:2] == ["Frame", "Time:"]) + 1
+    frames = np.array([[float(v) for v in line.split()] for line in rows[first:] if line.strip()])
+    assert frames.shape[1] == column
+    return joints, frames
 
 
 @pytest.mark.parametrize("path", BVH, ids=lambda p: p.name)
 def test_every_bvh_joint_matches_scipy_from_euler(path):
     m = motion.read_bvh(path)
+    joints, frames = _channels_and_frames(path)
+    assert m.joint_names == [name for name, _, _ in joints]
     checked = 0
-    for j in m.joints:
-        order, ang = m.euler_degrees(j.name)
-        if not order:
+    for name, channels, first in joints:
+        rot = [(i, c) for i, c in enumerate(channels) if c.endswith("rotation")]
+        if not rot:
             continue
-        want = Rotation.from_euler(order.upper(), ang, degrees=True).as_quat()
-        assert_quaternion_equal(m.local_quaternions(j.name), want, atol=1e-9)
+        order = "".join(c[0].upper() for _, c in rot)
+        angles = frames[:, [first + i for i, _ in rot]]
+        got_order, got = m.euler_degrees(name)
+        assert got_order == order
+        np.testing.assert_array_equal(got, angles)
+        # Upper-case axes: scipy's intrinsic rotations, as BVH composes them.
+        want = Rotation.from_euler(order, angles, degrees=True).as_quat()
+        assert_quaternion_equal(m.local_quaternions(name), want, atol=1e-9)
         checked += 1
-    assert checked >= 10
+    assert checked >= 6
 
 
+@needs_shared
 def test_cmu_shoulders_and_their_rest_axes():
     m = motion.read_bvh(DATA / "cmu" / "01_01.bvh")
     assert len(m.frames) == 2752 and m.frame_time == pytest.approx(1 / 120, rel=1e-3)
@@ -47,14 +83,24 @@ def test_cmu_shoulders_and_their_rest_axes():
         m.joint("Elbow")
 
 
+#: First column of each joint's (w, x, y, z) quaternion in a humanoid3d frame,
+#: counted from the layout in ../shared/data/README.md (duration, root
+#: position, then root, chest, neck, right_hip, right_knee (1 angle),
+#: right_ankle, right_shoulder, right_elbow (1), left_hip, left_knee (1),
+#: left_ankle, left_shoulder, left_elbow (1)).
+_DEEPMIMIC_COLUMNS = {"root": 4, "chest": 8, "neck": 12, "right_hip": 16, "right_ankle": 21, "right_shoulder": 25,
+                      "left_hip": 30, "left_ankle": 35, "left_shoulder": 39}
+
+
 @pytest.mark.parametrize("path", CLIPS, ids=lambda p: p.name)
 def test_every_deepmimic_clip_loads_scalar_last(path):
     frames = np.asarray(json.loads(path.read_text())["Frames"])
-    for joint in ("left_shoulder", "right_shoulder"):
+    for joint, c in _DEEPMIMIC_COLUMNS.items():
         q = motion.read_deepmimic(path, joint)
-        c = motion.DEEPMIMIC_JOINTS[joint]
         np.testing.assert_array_equal(q, frames[:, [c + 1, c + 2, c + 3, c]])
-    assert list(motion.DEEPMIMIC_JOINTS.values())[5] == 25 and motion.DEEPMIMIC_JOINTS["left_shoulder"] == 39
+        # The same rotations as scipy reads from the stored (w, x, y, z) rows.
+        want = Rotation.from_quat(frames[:, c:c + 4], scalar_first=True)
+        assert (Rotation.from_quat(q).inv() * want).magnitude().max() < 1e-7
 
 
 def _broken(tmp_path, edit):
@@ -69,6 +115,7 @@ def _motion_start(lines):
     return next(i for i, line in enumerate(lines) if line.startswith("Frame Time")) + 1  # 0-based first frame
 
 
+@needs_shared
 def test_truncated_bvh(tmp_path):
     def edit(src):
         start = _motion_start(src)
@@ -78,6 +125,7 @@ def test_truncated_bvh(tmp_path):
         motion.read_bvh(p)
 
 
+@needs_shared
 def test_wrong_channel_count(tmp_path):
     def edit(src):
         i = _motion_start(src) + 3
@@ -89,6 +137,7 @@ def test_wrong_channel_count(tmp_path):
         motion.read_bvh(p)
 
 
+@needs_shared
 def test_non_numeric_value(tmp_path):
     def edit(src):
         i = _motion_start(src) + 7
@@ -102,6 +151,7 @@ def test_non_numeric_value(tmp_path):
         motion.read_bvh(p)
 
 
+@needs_shared
 def test_truncated_hierarchy_and_bad_deepmimic(tmp_path):
     src = (DATA / "cmu" / "01_01.bvh").read_text().splitlines()
     p = tmp_path / "h.bvh"
@@ -116,4 +166,4 @@ def test_truncated_hierarchy_and_bad_deepmimic(tmp_path):
     with pytest.raises(motion.MotionFileError, match=r"line 1: not valid JSON"):
         motion.read_deepmimic(d, "left_shoulder")
     with pytest.raises(motion.MotionFileError, match="no joint 'elbow'"):
-        motion.read_deepmimic(CLIPS[0], "elbow")
+        motion.read_deepmimic(SHARED_CLIPS[0], "elbow")

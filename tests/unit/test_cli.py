@@ -57,10 +57,12 @@ def test_check_prints_winner_and_distance_per_row(files):
     m = js.load_model(files / "model.json")
     q = np.load(files / "test.npy")
     assert [int(line.split(",")[1]) for line in lines[1:]] == m.winner(q).tolist()
+    # Plain numbers (numpy 2's repr would write np.float64(...)), exactly the API's.
+    assert [float(line.split(",")[2]) for line in lines[1:]] == m.distance(q).tolist()
     assert "50 rows" in r.stderr
     j = run("check", files / "model.json", files / "test.npy", "--json")
     doc = json.loads(j.stdout)
-    assert doc["summary"]["rows"] == 50 and len(doc["distance"]) == 50
+    assert doc["summary"]["rows"] == 50 and doc["distance"] == m.distance(q).tolist()
 
 
 def test_correct_writes_csv(files):
@@ -99,6 +101,14 @@ def test_reproduce_table():
         (lambda d: (d / "m.json").write_text('{"format": "jointsom-model"}'), lambda d: ["check", d / "m.json", d / "test.npy"], "missing field"),
         (lambda d: None, lambda d: ["check", d / "nope.json", d / "test.npy"], "No such file"),
         (lambda d: None, lambda d: ["reproduce", "--nodes", 99], "perfect square"),
+        (lambda d: None, lambda d: ["correct", d / "model.json", d / "test.npy", "-o", d / "out.bvh"],
+         r"out\.bvh: `jointsom correct` writes CSV .* the suffix '\.bvh'; name it with \.csv"),
+        (lambda d: None, lambda d: ["fit", d / "train.csv", "-o", d / "model.csv"],
+         r"`jointsom fit` writes a model file \(JSON\), but the output name has the suffix '\.csv'"),
+        (lambda d: (d / "empty.npy").write_bytes(b""), lambda d: ["fit", d / "empty.npy", "-o", d / "x.json"],
+         r"empty\.npy: the file is empty; expected a \.npy array"),
+        (lambda d: None, lambda d: ["check", d / "train.csv", d / "model.json"],
+         r"train\.csv: this is a CSV quaternion track, not a jointsom model.* usage: jointsom check MODEL FILE"),
     ],
 )
 def test_bad_input_one_line_no_traceback(files, make, args_fn, match):

@@ -22,7 +22,7 @@ def test_model_round_trip_is_exact(model, tmp_path):
     assert (loaded.seed_, loaded.n_epochs_, loaded.converged_, loaded.n_train_) == (
         model.seed_, model.n_epochs_, model.converged_, model.n_train_)
     doc = json.loads(p.read_text())
-    assert doc["format"] == "jointsom-model" and doc["schema_version"] == 2 and doc["quaternion_order"] == "xyzw"
+    assert doc["format"] == "jointsom-model" and doc["schema_version"] == js.io.MODEL_SCHEMA_VERSION == 3 and doc["quaternion_order"] == "xyzw"
 
 
 def test_tol_is_saved_and_older_files_without_it_read_as_the_paper_rule(tmp_path):
@@ -58,7 +58,7 @@ def _broken(model, tmp_path, edit):
         (lambda d: d["params"].pop("lr_min"), r"missing field `params.lr_min`"),
         (lambda d: d["lattice"].update(rows=0), r"`lattice.rows` is 0"),
         (lambda d: d["lattice"].update(rows="6"), r"`lattice.rows` is '6'"),
-        (lambda d: d.update(schema_version=3), r"schema_version 3 is newer"),
+        (lambda d: d.update(schema_version=4), r"schema_version 4 is newer"),
         (lambda d: d.update(schema_version=0), r"schema_version 0 is not a version"),
         (lambda d: d.update(format="other"), r"`format` is 'other'"),
         (lambda d: d["params"].update(lr_factor=3.0), r"lr_factor"),

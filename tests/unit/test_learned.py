@@ -123,19 +123,20 @@ def test_margin_can_change_after_fit_and_matches_a_refit(cone_case):
         lc.margin = old
 
 
-def test_calibrate_reaches_its_recall_on_held_out_parts_and_is_reproducible():
+def test_calibrate_is_reproducible_counts_its_parts_and_checks_its_arguments():
     rng = np.random.default_rng(4)
     train = js.sample_cone(1200, 70, rng=rng)
     a = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, folds=4)
     b = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, folds=4)
     assert a.margin == b.margin and a.calibration_["parts"] == 4 and a.calibration_["held_out"] == 1200
-    # Refit the fourth part by hand: the pooled recall at the chosen margin is at least 0.9.
+    # Explicit groups: one part per label (tests/unit/test_calibration.py refits the
+    # parts by hand and checks the held-out recall).
     groups = np.arange(1200) * 3 // 1200
     c = js.LearnedConstraint(10, 10, random_state=5).fit(train).calibrate(0.9, groups=groups)
     assert c.calibration_["parts"] == 3 and c.margin > 0
     with pytest.raises(js.InvalidParameterError, match="one label"):
         a.calibrate(0.9, groups=np.zeros(1200))
-    with pytest.raises(js.InvalidParameterError, match="one label per training sample"):
+    with pytest.raises(js.InvalidParameterError, match="one label per row given to fit"):
         a.calibrate(0.9, groups=np.zeros(5))
     with pytest.raises(js.InvalidParameterError, match="recall"):
         a.calibrate(1.5)

@@ -1,7 +1,12 @@
-"""Issue 5: joints from recorded motion, fit-motion / check / correct / plot,
-and the held-out evaluation (quick), on the shared recordings."""
+"""Joints from recorded motion, fit-motion / check / correct / plot, and
+the held-out evaluation (quick), on the shared recordings; the command
+line's rough edges on the Character Creator rig (iclone-cmu)."""
 
+import csv
+import io
 import json
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -84,7 +89,7 @@ def test_check_json_summary_on_training_and_on_the_other_arm(left_arm):
     d = json.loads(r.stdout)
     assert d["frames"] == 2752 and d["joint"] == "LeftArm" and len(d["valid"]) == 2752
     assert d["valid_fraction"] > 0.99
-    other = json.loads(run("check", left_arm / "la.json", CMU, "--joint", "RightArm", "--json").stdout)
+    other = json.loads(run("check", left_arm / "la.json", CMU, "--joint", "RightArm", "--any-joint", "--json").stdout)
     assert other["valid_fraction"] < 0.2  # a mirrored joint is not a left arm
     plain = run("check", left_arm / "la.json", CMU)
     lines = plain.stdout.splitlines()
@@ -94,7 +99,7 @@ def test_check_json_summary_on_training_and_on_the_other_arm(left_arm):
 
 def test_correct_motion_moves_only_invalid_frames_onto_the_region(left_arm):
     out = left_arm / "right-corrected.csv"
-    r = run("correct", left_arm / "la.json", CMU, "--joint", "RightArm", "-o", out)
+    r = run("correct", left_arm / "la.json", CMU, "--joint", "RightArm", "--any-joint", "-o", out)
     assert r.returncode == 0, r.stderr
     m = js.load_model(left_arm / "la.json")
     q = js.read_bvh(CMU).local_quaternions("RightArm")
@@ -123,17 +128,20 @@ def test_fit_motion_on_deepmimic_clips_warns_once_about_non_unit_rows(tmp_path):
     np.testing.assert_allclose(m.axis_, [0, -1, 0])
 
 
-def test_fit_motion_on_quaternion_tracks_needs_an_axis(tmp_path):
+def test_fit_motion_on_quaternion_tracks_needs_an_axis_only_for_plots(tmp_path):
     q = js.read_bvh(CMU).local_quaternions("LeftArm")[::4]
     js.write_quaternions_csv(tmp_path / "t.csv", q)
-    r = run("fit-motion", tmp_path / "t.csv", "-o", tmp_path / "m.json")
-    assert r.returncode == 2 and "pass --axis" in r.stderr and not (tmp_path / "m.json").exists()
+    r = run("fit-motion", tmp_path / "t.csv", "-o", tmp_path / "m.json", "-q")
+    assert r.returncode == 0 and "no rest axis" in r.stderr, r.stderr
+    assert js.load_model(tmp_path / "m.json").axis_ is None
+    r = run("plot", tmp_path / "m.json", "-o", tmp_path / "m.png")
+    assert r.returncode == 2 and "--axis" in r.stderr and not (tmp_path / "m.png").exists(), r.stderr
     np.save(tmp_path / "t.npy", q[:, [3, 0, 1, 2]])
     r = run("fit-motion", tmp_path / "t.npy", "--scalar-first", "--axis", "1,0,0", "--margin", "2", "-o", tmp_path / "m.json", "-q")
     assert r.returncode == 0, r.stderr
     m = js.load_model(tmp_path / "m.json")
     assert m.margin == 2.0 and m.calibration_ is None
-    np.testing.assert_allclose(np.abs((m.samples_ * js.quat.align_hemisphere(q)).sum(1)), 1, atol=1e-12)
+    np.testing.assert_allclose(np.abs((m.samples_ * js.quat.align_hemisphere(q)[m.kept_]).sum(1)), 1, atol=1e-12)
     bad = run("fit-motion", tmp_path / "t.csv", "--axis", "1,0", "-o", tmp_path / "m2.json")
     assert bad.returncode == 2 and "three comma-separated numbers" in bad.stderr
 
@@ -164,3 +172,93 @@ def test_evaluate_motion_quick_meets_the_acceptance(tmp_path):
     for f in ("motion.md", "motion-curves.png", "motion-sparse.png"):
         assert (tmp_path / "ev" / f).stat().st_size > 0
     assert "acceptance: learned recall" in r.stdout
+
+
+# -- the Character Creator rig (iclone-cmu): what a new user met -------------------------
+
+ICLONE = DATA / "mocap" / "iclone-cmu"
+needs_iclone = pytest.mark.skipif(not (ICLONE / "003_02.bvh").exists(), reason="the iclone-cmu takes are not present")
+
+
+@pytest.fixture(scope="module")
+def upperarm(tmp_path_factory):
+    d = tmp_path_factory.mktemp("iclone")
+    r = run("fit-motion", ICLONE / "003_01.bvh", "--joint", "CC_Base_R_Upperarm", "-o", d / "ua.json", "-q")
+    assert r.returncode == 0, r.stderr
+    return d / "ua.json"
+
+
+@needs_iclone
+@pytest.mark.skipif(shutil.which("head") is None, reason="needs head(1)")
+def test_iclone_check_piped_into_head_ends_quietly(upperarm):
+    takes = [ICLONE / f"001_{n}.bvh" for n in ("01", "08", "14")]  # 3850 rows, about 300 kB: more than a pipe holds
+    p = subprocess.Popen([sys.executable, "-m", "jointsom", "check", upperarm, *takes, "--joint", "CC_Base_R_Upperarm"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    head = subprocess.Popen(["head", "-1"], stdin=p.stdout, stdout=subprocess.PIPE)
+    p.stdout.close()
+    first, _ = head.communicate(timeout=120)
+    _, err = p.communicate(timeout=120)
+    assert first == b"file,frame,valid,signed_distance_deg\n" and err == b"" and p.returncode == 141
+
+
+@needs_iclone
+def test_iclone_joint_in_the_wrong_case_is_suggested_and_listed_on_request(upperarm):
+    r = run("check", upperarm, ICLONE / "003_02.bvh", "--joint", "CC_Base_R_UpperArm")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "did you mean 'CC_Base_R_Upperarm'? (joint names are case-sensitive)" in r.stderr
+    assert "CC_Base_Pelvis" not in r.stderr and "100 joints; list them with --list-joints" in r.stderr
+    listed = run("check", upperarm, ICLONE / "003_02.bvh", "--list-joints")
+    declared = re.findall(r"^\s*(?:ROOT|JOINT) (\S+)\s*$", (ICLONE / "003_02.bvh").read_text(), flags=re.M)
+    assert listed.returncode == 0 and listed.stdout.splitlines() == declared and len(declared) == 100
+
+
+@needs_iclone
+def test_iclone_take_with_a_deleted_offset_or_a_wrong_frame_count_is_refused(tmp_path):
+    src = (ICLONE / "003_02.bvh").read_text().splitlines()
+    at = next(i for i, line in enumerate(src) if line.split() == ["JOINT", "CC_Base_R_Upperarm"])
+    assert src[at + 2].split()[0] == "OFFSET"
+    cut = tmp_path / "no-offset.bvh"
+    cut.write_text("\n".join(src[:at + 2] + src[at + 3:]) + "\n")
+    r = run("fit-motion", cut, "--joint", "CC_Base_R_Forearm", "-o", tmp_path / "m.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert f"line {at + 3}: joint 'CC_Base_R_Upperarm' (line {at + 1}) has no OFFSET line" in r.stderr, r.stderr
+    count = next(i for i, line in enumerate(src) if line.startswith("Frames:"))
+    assert src[count] == "Frames: 182"
+    for n, says in ((150, "the header says Frames: 150 but 182 frame rows follow"),
+                    (200, "says Frames: 200 but only 182 frame rows follow")):
+        p = tmp_path / f"frames-{n}.bvh"
+        p.write_text("\n".join(src[:count] + [f"Frames: {n}"] + src[count + 1:]) + "\n")
+        r = run("fit-motion", p, "--joint", "CC_Base_R_Upperarm", "-o", tmp_path / "m.json")
+        assert r.returncode == 2 and says in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "m.json").exists()
+
+
+@needs_iclone
+def test_iclone_static_pelvis_prints_no_numpy_warning(tmp_path):
+    r = run("fit-motion", ICLONE / "003_01.bvh", "--joint", "CC_Base_Pelvis", "-o", tmp_path / "p.json", "-q")
+    assert "encountered" not in r.stderr and "Warning" not in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert all(line.startswith("jointsom: ") or line.startswith("fit CC_Base_Pelvis") for line in r.stderr.splitlines())
+
+
+@needs_iclone
+def test_iclone_swapped_arguments_name_the_motion_file_and_the_order(upperarm):
+    r = run("check", ICLONE / "003_02.bvh", upperarm)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "003_02.bvh: this is a BVH motion file, not a jointsom model" in r.stderr
+    assert "usage: jointsom check MODEL FILE [FILE ...]" in r.stderr and "JSON" not in r.stderr.split("model;")[0]
+
+
+@needs_iclone
+def test_iclone_check_depths_and_numbers_parse_plainly(upperarm, tmp_path):
+    m = js.load_model(upperarm)
+    for take in ("003_01", "003_02"):
+        q = js.read_bvh(ICLONE / f"{take}.bvh").local_quaternions("CC_Base_R_Upperarm")
+        sd, valid = m.signed_distance(q, degrees=True), m.is_valid(q)
+        d = json.loads(run("check", upperarm, ICLONE / f"{take}.bvh", "--json").stdout)
+        assert d["worst_outside_deg"] == (sd[~valid].max() if (~valid).any() else None)
+        assert d["nearest_inside_deg"] == -sd[valid].max() > 0
+        rows = list(csv.DictReader(io.StringIO(run("check", upperarm, ICLONE / f"{take}.bvh").stdout)))
+        assert [float(x["signed_distance_deg"]) for x in rows] == sd.tolist()
+    assert d["worst_outside_deg"] > 0  # 003_02 (not trained on) has frames outside; 003_01 had none
+    r = run("correct", upperarm, ICLONE / "003_02.bvh", "-o", tmp_path / "fixed.bvh")
+    assert r.returncode == 2 and "writes CSV" in r.stderr and not list(tmp_path.iterdir())

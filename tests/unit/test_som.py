@@ -104,11 +104,42 @@ def test_single_quaternion_and_scalar_first(fitted, cone_data):
     assert fitted.winner(Rotation.from_quat(q)) == fitted.winner(q)
 
 
+def _numpy_topographic_error(model, q):
+    """Share of rows whose best and second-best nodes (by 4-D distance, the
+    sign nearer the map, ties to the lower index) are not lattice
+    neighbours (Chebyshev distance > 1)."""
+    w = model.prototypes_
+    dp = ((q[:, None, :] - w[None]) ** 2).sum(-1)
+    dm = ((-q[:, None, :] - w[None]) ** 2).sum(-1)
+    d = np.where((dm.min(1) < dp.min(1))[:, None], dm, dp) if model.sign == "nearest" else dp
+    best2 = np.argsort(d, axis=1, kind="stable")[:, :2]
+    rows, cols, _ = model.shape_
+    r, c = np.divmod(best2, cols)
+    far = np.maximum(np.abs(r[:, 0] - r[:, 1]), np.abs(c[:, 0] - c[:, 1])) > 1
+    return int(far.sum()) / len(q)
+
+
 def test_quality_measures_are_sensible(fitted, cone_data):
     qe = fitted.quantization_error(cone_data)
     assert 0 < qe < 0.1
+    # An ordered map folds little over its own data, but not nowhere: a
+    # 12 x 12 sheet over a cap of directions has 108 of 1500 rows whose two
+    # best nodes are apart.
     te = fitted.topographic_error(cone_data)
-    assert 0 <= te < 0.2
+    assert te == _numpy_topographic_error(fitted, cone_data)
+    assert 0.02 < te < 0.2
+    # Rotations from the whole sphere (both signs) lie far from the map.
+    rnd = Rotation.random(2000, random_state=1).as_quat()
+    te_rnd = fitted.topographic_error(rnd)
+    assert te_rnd == _numpy_topographic_error(fitted, rnd)
+    assert te_rnd > 2 * te
+    # A 1 x 24 chain must fold to cover a 2-D cap: neighbours on the cap
+    # sit on distant links of the chain.
+    for sign in ("nearest", "strict"):
+        chain = js.QuaternionSOM(1, 24, sign=sign, random_state=3).fit(cone_data)
+        te_chain = chain.topographic_error(cone_data)
+        assert te_chain == _numpy_topographic_error(chain, cone_data)
+        assert te_chain > 0.3
 
 
 def test_align_signs_flips_a_straddling_dataset(cone_data):

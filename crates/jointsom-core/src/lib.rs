@@ -9,10 +9,13 @@
 //! * [`som`]: the paper's Kohonen map, its training protocol and queries.
 //! * [`constraint`]: exact constraints (Lee's cone).
 //! * [`batch`]: the same operations over slices, in parallel.
+//! * [`fixed`]: thinning repeated samples, and the constraint of a joint
+//!   that does not move.
 
 pub mod batch;
 pub mod constraint;
 pub mod error;
+pub mod fixed;
 pub mod hull;
 pub mod index;
 pub mod kernels;

@@ -1,38 +1,45 @@
-//! Time-bounded fuzzing of the core's public functions with proptest:
-//! arbitrary f64 bit patterns (NaN, infinities, subnormals, huge and tiny
-//! values, signed zeros) go into every constructor and query. Nothing may
-//! panic; errors must be the documented ones; valid answers must be finite
-//! and, for the winner search, equal to a brute-force scan.
+//! Fuzzing of the core's public functions with proptest: arbitrary f64 bit
+//! patterns (NaN, infinities, subnormals, huge and tiny values, signed
+//! zeros) go into every constructor and query. Nothing may panic; errors
+//! must be the documented ones; valid answers must be finite and, for the
+//! winner search, equal to a brute-force scan; learned corrections must be
+//! valid, leave valid input alone and stay in the query's hemisphere (at
+//! every SIMD level this CPU has).
 //!
-//! Each target runs for `JOINTSOM_FUZZ_SECONDS` (default 3; CI uses 30,
-//! development sessions 600 or more), seeded afresh per batch from
-//! `JOINTSOM_FUZZ_SEED` (default 0) so that a run is reproducible.
+//! Each target runs a fixed number of cases: its own base count (a second
+//! or two on a 2-core machine) times `JOINTSOM_FUZZ_SCALE` (default 1; CI
+//! runs more, long development sessions far more), in batches of 256, each
+//! batch seeded from `JOINTSOM_FUZZ_SEED` (default 0) and its number: the
+//! same cases on every machine, however fast.
 
 use jointsom_core::constraint::ConeConstraint;
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{normalize_all, quats_from_flat, Quat, Vec3};
+use jointsom_core::simd::Level;
 use jointsom_core::som::{train, Lattice, SignMode, Som, SomParams};
 use jointsom_core::Error;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-fn budget() -> Duration {
-    let s: f64 = std::env::var("JOINTSOM_FUZZ_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(3.0);
-    Duration::from_secs_f64(s)
+/// Batches of 256 for a target of `base_cases` cases at the scale asked for.
+fn batches(base_cases: u64) -> u64 {
+    let scale: f64 = std::env::var("JOINTSOM_FUZZ_SCALE").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    ((base_cases as f64 * scale) / 256.0).ceil().max(1.0) as u64
 }
 
-/// Runs `test` on values of `strategy` in batches of 256 until the time
-/// budget is spent; panics with the minimal failing input on a failure.
-fn fuzz<S: Strategy>(name: &str, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>)
+/// Runs `test` on values of `strategy`, `base_cases` of them (times the
+/// scale, in whole batches of 256); panics with the minimal failing input
+/// on a failure.
+fn fuzz<S: Strategy>(name: &str, base_cases: u64, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>)
 where
     S::Value: std::fmt::Debug,
 {
     let base: u64 = std::env::var("JOINTSOM_FUZZ_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
     let start = Instant::now();
-    let end = start + budget();
     let (mut batches, mut cases) = (0u64, 0u64);
-    while Instant::now() < end || batches == 0 {
+    let total = self::batches(base_cases);
+    while batches < total {
         let mut seed = [0u8; 32];
         seed[..8].copy_from_slice(&base.to_le_bytes());
         seed[8..16].copy_from_slice(&batches.to_le_bytes());
@@ -75,7 +82,7 @@ fn finite(q: Quat) -> bool {
 
 #[test]
 fn fuzz_quaternion_math() {
-    fuzz("quat", (any_quat(), any_quat(), (any_f64(), any_f64(), any_f64())), |(a, b, (vx, vy, vz))| {
+    fuzz("quat", 200_000, (any_quat(), any_quat(), (any_f64(), any_f64(), any_f64())), |(a, b, (vx, vy, vz))| {
         match a.try_normalize() {
             Ok(u) => {
                 prop_assert!(finite(u));
@@ -106,7 +113,7 @@ fn fuzz_quaternion_math() {
 
 #[test]
 fn fuzz_flat_arrays_and_normalize_all() {
-    fuzz("flat", proptest::collection::vec(any_f64(), 0..41), |v| {
+    fuzz("flat", 120_000, proptest::collection::vec(any_f64(), 0..41), |v| {
         match quats_from_flat(&v) {
             Some(q) => {
                 prop_assert_eq!(v.len() % 4, 0);
@@ -137,7 +144,7 @@ fn brute_force(protos: &[Quat], q: Quat) -> (usize, f64) {
 #[test]
 fn fuzz_som_construction_and_winners() {
     let strategy = (1usize..6, 1usize..6, proptest::collection::vec(any_quat(), 36), proptest::collection::vec(any_quat(), 8));
-    fuzz("som", strategy, |(rows, cols, protos, queries)| {
+    fuzz("som", 15_000, strategy, |(rows, cols, protos, queries)| {
         let n = rows * cols;
         let protos = &protos[..n];
         match Som::from_prototypes(Lattice::grid(rows, cols), protos) {
@@ -164,7 +171,7 @@ fn fuzz_som_construction_and_winners() {
 
 #[test]
 fn fuzz_cone_constraint() {
-    fuzz("cone", ((any_f64(), any_f64(), any_f64()), any_f64(), any_quat()), |((x, y, z), angle, q)| {
+    fuzz("cone", 250_000, ((any_f64(), any_f64(), any_f64()), any_f64(), any_quat()), |((x, y, z), angle, q)| {
         match ConeConstraint::new(Vec3::new(x, y, z), angle) {
             Ok(c) => {
                 if let Some(u) = unit_or_none(q) {
@@ -179,23 +186,35 @@ fn fuzz_cone_constraint() {
     });
 }
 
+fn bits(q: Quat) -> [u64; 4] {
+    q.to_array().map(f64::to_bits)
+}
+
 #[test]
 fn fuzz_learned_constraint() {
-    // A small trained map once; samples and parameters vary per case.
+    // A small trained map once; samples and parameters vary per case, and
+    // every case runs at each vector level this CPU has.
     let data: Vec<Quat> = jointsom_core::synthetic::spiral_cap(200, 1.2);
     let params = SomParams { lattice: Lattice::grid(5, 5), max_epochs: 60, ..SomParams::default() };
     let (som, summary) = train(&params, &data, 1, &mut |_| true).unwrap();
     let strategy = (1usize..40, 0usize..6, any_f64(), proptest::collection::vec(any_quat(), 6));
-    fuzz("learned", strategy, |(k, reach, margin, queries)| {
+    fuzz("learned", 1_000, strategy, |(k, reach, margin, queries)| {
         let p = LearnedParams { k, margin, reach, max_iter: 8 };
         match LearnedConstraint::new(som.clone(), data.clone(), &summary.winners, p) {
-            Ok(c) => {
-                for q in queries.iter().filter_map(|&q| unit_or_none(q)) {
-                    let v = c.is_valid(q);
-                    let out = c.correct(q);
-                    prop_assert!(out.is_finite());
-                    prop_assert!(!v || out == q, "valid input changed");
-                    prop_assert!(!c.signed_distance(q).is_nan());
+            Ok(best) => {
+                for c in Level::available().into_iter().map(|l| best.clone().with_simd_level(l)) {
+                    let level = c.simd_level().name();
+                    for q in queries.iter().filter_map(|&q| unit_or_none(q)) {
+                        let v = c.is_valid(q);
+                        let out = c.correct(q);
+                        prop_assert!(out.is_finite());
+                        prop_assert!(!v || bits(out) == bits(q), "{level}: valid input changed");
+                        prop_assert!(c.is_valid(out), "{level}: correct({q:?}) = {out:?} is not valid");
+                        prop_assert!(out.dot(q) >= 0.0, "{level}: correct({q:?}) = {out:?} is not in the hemisphere of the query");
+                        prop_assert_eq!(bits(c.correct(out)), bits(out), "{}: a valid answer moved again", level);
+                        prop_assert_eq!(bits(out), bits(best.correct(q)), "{}: differs from level {}", level, best.simd_level().name());
+                        prop_assert!(!c.signed_distance(q).is_nan());
+                    }
                 }
             }
             Err(e) => prop_assert!(matches!(e, Error::InvalidParameter { .. }), "{e:?}"),

@@ -1,5 +1,5 @@
-//! Property tests (proptest) for the rotation math, the cone constraint and
-//! the SOM.
+//! Property tests (proptest) for the rotation math, the cone constraint, the
+//! SOM and the learned constraint (at every SIMD level this CPU has).
 //!
 //! Conventions under test: `Quat {x, y, z, w}` scalar-last, Hamilton
 //! product, active rotation `q.rotate(v) = q v q*`.
@@ -881,5 +881,241 @@ fn learning_rate_one_epochs_match_the_reference_protocol() {
                 assert_eq!(summary.winners, winners, "{what}: winners");
             }
         }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The learned constraint: properties of its corrections that hold whatever
+// the algorithm, at every SIMD level this CPU has
+// ---------------------------------------------------------------------------
+
+mod learned {
+    use super::{unit_quat, unit_vec};
+    use jointsom_core::learned::{LearnedConstraint, LearnedParams};
+    use jointsom_core::quat::{Quat, Vec3};
+    use jointsom_core::region::{Cap, CapMinusCap, SwingConstraint};
+    use jointsom_core::simd::Level;
+    use jointsom_core::som::{train, Lattice, SomParams};
+    use jointsom_core::synthetic::spiral_cap;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    use std::sync::OnceLock;
+
+    /// A fitted constraint at each vector level (see [`levels`]) and its
+    /// samples. For the "no farther than the nearest sample" property,
+    /// queries up to [`NEAREST_WITHIN`] from their nearest sample are
+    /// checked: there it held in every one of 40,000 measured queries per
+    /// model (half in the plane of the swing-only data), up to [`slack`].
+    /// Farther out, some corrections end on a boundary point farther than
+    /// the nearest sample (the Python suite pins such a case:
+    /// tests/unit/test_learned_properties.py).
+    struct Model {
+        name: &'static str,
+        at: Vec<LearnedConstraint>,
+        samples: Vec<Quat>,
+    }
+
+    /// The levels the properties run at: every one this CPU has, or only
+    /// the one `JOINTSOM_SIMD` names (`make test` reruns this file so at
+    /// each lower level).
+    fn levels() -> Vec<Level> {
+        if std::env::var_os("JOINTSOM_SIMD").is_some() {
+            vec![Level::best()]
+        } else {
+            Level::available()
+        }
+    }
+
+    /// Queries checked by the nearest-sample property: within this many `h`
+    /// of their nearest sample.
+    const NEAREST_WITHIN: f64 = 8.0;
+
+    /// How far (in `h`) a correction may lie beyond the nearest valid
+    /// point: the documented overshoot past the boundary
+    /// (`learned::OVERSHOOT`, 1e-3, with a relative 1e-9 and rounding on
+    /// top); at margin 0 the documented known limit of `correct` (a long
+    /// step landing up to about 0.7 `h` deeper). There the hulls of
+    /// swing-only data are flat, and queries in their plane landed up to
+    /// 0.06 `h` deeper than the nearest sample.
+    fn slack(c: &LearnedConstraint) -> f64 {
+        if c.params().margin == 0.0 {
+            0.7
+        } else {
+            1.000_01e-3
+        }
+    }
+
+    fn fit(name: &'static str, data: Vec<Quat>, lattice: Lattice, k: usize, margin: f64) -> Model {
+        let params = SomParams { lattice, max_epochs: 300, ..SomParams::default() };
+        let (som, summary) = train(&params, &data, 1, &mut |_| true).unwrap();
+        let p = LearnedParams { k, margin, ..LearnedParams::default() };
+        let at = levels()
+            .into_iter()
+            .map(|l| {
+                let c = LearnedConstraint::new_at_level(som.clone(), data.clone(), &summary.winners, p, l).unwrap();
+                assert_eq!(c.simd_level(), l);
+                c
+            })
+            .collect();
+        Model { name, at, samples: data }
+    }
+
+    /// Swing-only data (a cap; a cap minus a hole, non-convex) and
+    /// swing-plus-twist data (a 3-D set), at several margins.
+    fn models() -> &'static [Model] {
+        static MODELS: OnceLock<Vec<Model>> = OnceLock::new();
+        MODELS.get_or_init(|| {
+            let cap = spiral_cap(400, 1.0);
+            let hole = Vec3::new(70f64.to_radians().cos(), 70f64.to_radians().sin(), 0.0);
+            let kidney = SwingConstraint::new(
+                Vec3::X,
+                CapMinusCap::new(Cap::new(Vec3::X, 80f64.to_radians()).unwrap(), Cap::new(hole, 35f64.to_radians()).unwrap()).unwrap(),
+            )
+            .unwrap();
+            let kidney_data: Vec<Quat> = spiral_cap(700, 80f64.to_radians()).into_iter().filter(|&q| kidney.is_valid(q)).collect();
+            // Twists spread over [-0.6, 0.6] rad by the golden ratio.
+            let twisted: Vec<Quat> = spiral_cap(900, 0.9)
+                .into_iter()
+                .enumerate()
+                .map(|(i, s)| s * Quat::from_axis_angle(Vec3::X, ((i as f64 * 0.618_033_988_749_895).fract() - 0.5) * 1.2))
+                .collect();
+            let grid = Lattice::grid(8, 8);
+            vec![
+                fit("cap, margin 0", cap.clone(), grid, 16, 0.0),
+                fit("cap, margin 0.5", cap.clone(), grid, 16, 0.5),
+                fit("cap, margin 2", cap, grid, 16, 2.0),
+                fit("kidney, margin 0.5", kidney_data, grid, 16, 0.5),
+                fit("swing-twist, margin 0.5", twisted.clone(), Lattice::cube(6, 6, 4), 32, 0.5),
+                fit("swing-twist, margin 2", twisted, Lattice::cube(6, 6, 4), 32, 2.0),
+            ]
+        })
+    }
+
+    /// A model and a unit query: anywhere (uniform or with exact zeros and
+    /// ones), or near one of its samples (up to 12 `h`, either sign).
+    fn query() -> impl Strategy<Value = (usize, Quat)> {
+        let n = models().len();
+        (0..n, any::<bool>(), unit_quat(), any::<proptest::sample::Index>(), unit_vec(), 0.0..12.0f64, any::<bool>()).prop_map(
+            |(m, anywhere, u, at, dir, r, neg)| {
+                if anywhere {
+                    return (m, u);
+                }
+                let model = &models()[m];
+                let s = model.samples[at.index(model.samples.len())];
+                let q = (s * Quat::from_axis_angle(dir, r * model.at[0].h())).try_normalize().unwrap();
+                (m, if neg { -q } else { q })
+            },
+        )
+    }
+
+    fn nearest_angle(samples: &[Quat], q: Quat) -> f64 {
+        samples.iter().map(|s| q.angle_to(*s)).fold(f64::INFINITY, f64::min)
+    }
+
+    fn bits(q: Quat) -> [u64; 4] {
+        q.to_array().map(f64::to_bits)
+    }
+
+    /// `cases` seeded cases (the same on every run).
+    fn run<S: Strategy>(name: &str, cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>)
+    where
+        S::Value: std::fmt::Debug,
+    {
+        let mut seed = [7u8; 32];
+        for (s, b) in seed.iter_mut().zip(name.bytes()) {
+            *s ^= b;
+        }
+        let config = Config { cases, failure_persistence: None, ..Config::default() };
+        let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &seed));
+        if let Err(e) = runner.run(&strategy, test) {
+            panic!("{name}: {e}");
+        }
+    }
+
+    /// `is_valid(correct(q))`; `correct(q) == q` bit for bit when `q` is
+    /// valid; `dot(correct(q), q) >= 0`; a valid answer is its own
+    /// correction; and every level answers alike, bit for bit.
+    #[test]
+    fn learned_corrections_are_valid_unchanged_when_valid_and_in_the_query_hemisphere() {
+        run("valid", 600, query(), |(m, q)| {
+            let model = &models()[m];
+            let first = model.at[0].correct(q);
+            for c in &model.at {
+                let what = format!("{} at level {}", model.name, c.simd_level().name());
+                let out = c.correct(q);
+                prop_assert!(out.is_finite() && (out.norm() - 1.0).abs() < 1e-12, "{what}: {out:?}");
+                prop_assert!(c.is_valid(out), "{what}: correct({q:?}) = {out:?} is not valid");
+                if c.is_valid(q) {
+                    prop_assert_eq!(bits(out), bits(q), "{}: valid input changed", what);
+                }
+                prop_assert!(out.dot(q) >= 0.0, "{what}: {out:?} not in the hemisphere of {q:?}");
+                prop_assert_eq!(bits(c.correct(out)), bits(out), "{}: the correction moved again", what);
+                prop_assert_eq!(bits(out), bits(first), "{}: differs from level {}", what, model.at[0].simd_level().name());
+            }
+            Ok(())
+        });
+    }
+
+    /// The nearest training sample is valid, so the correction (the nearest
+    /// valid point, up to `slack`) is no farther from `q` than that sample,
+    /// for queries within `NEAREST_WITHIN` of the data. (At margin 0 the
+    /// nearest sample is often a vertex of the hull, the nearest valid
+    /// point itself.)
+    #[test]
+    fn learned_correction_is_no_farther_than_the_nearest_sample() {
+        run("nearest", 600, query(), |(m, q)| {
+            let model = &models()[m];
+            let near = nearest_angle(&model.samples, q);
+            for c in &model.at {
+                if near <= NEAREST_WITHIN * c.h() {
+                    let moved = q.angle_to(c.correct(q));
+                    prop_assert!(
+                        moved <= near + slack(c) * c.h(),
+                        "{} at level {}: moved {} h, nearest sample {} h",
+                        model.name,
+                        c.simd_level().name(),
+                        moved / c.h(),
+                        near / c.h()
+                    );
+                }
+            }
+            Ok(())
+        });
+    }
+
+    /// A batch: scattered queries, or a walk of steps up to `h` long from a
+    /// query (a recorded motion: neighbouring frames close together, as
+    /// the batch hints expect), through the boundary and back.
+    fn batch() -> impl Strategy<Value = Vec<Quat>> {
+        let scattered = prop::collection::vec(query(), 1..64).prop_map(|qs| qs.into_iter().map(|(_, q)| q).collect());
+        let walk = (query(), prop::collection::vec((unit_vec(), 0.0..1.0f64), 1..200)).prop_map(|((m, start), steps)| {
+            let h = models()[m].at[0].h();
+            let mut q = start;
+            let mut out = vec![q];
+            for (axis, t) in steps {
+                q = (q * Quat::from_axis_angle(axis, t * h)).try_normalize().unwrap();
+                out.push(q);
+            }
+            out
+        });
+        prop_oneof![scattered, walk]
+    }
+
+    /// Batches (in Morton order, with hints carried between queries) give
+    /// the single-query answers bit for bit.
+    #[test]
+    fn learned_batches_answer_as_single_queries() {
+        run("batch", 200, (0..models().len(), batch()), |(m, qs)| {
+            for c in &models()[m].at {
+                let all = c.correct_all(&qs);
+                let valid = c.is_valid_all(&qs);
+                for (i, &q) in qs.iter().enumerate() {
+                    let level = c.simd_level().name();
+                    prop_assert_eq!(bits(all[i]), bits(c.correct(q)), "row {} of {} at level {}", i, qs.len(), level);
+                    prop_assert_eq!(valid[i], c.is_valid(q), "row {} of {} at level {}", i, qs.len(), level);
+                }
+            }
+            Ok(())
+        });
     }
 }

@@ -299,6 +299,50 @@ macro_rules! signed_distance_method {
     };
 }
 
+/// A joint that does not move: valid within `tol` radians of a recorded
+/// rotation (`jointsom_core::fixed::StaticConstraint`).
+#[pyclass(module = "jointsom._core", frozen)]
+struct StaticJoint {
+    inner: jointsom_core::fixed::StaticConstraint,
+}
+
+#[pymethods]
+impl StaticJoint {
+    #[new]
+    fn new(samples: PyReadonlyArray2<'_, f64>, tol: f64) -> PyResult<Self> {
+        let s = quats(&samples, "samples")?;
+        Ok(StaticJoint { inner: jointsom_core::fixed::StaticConstraint::new(s, tol).map_err(to_py)? })
+    }
+
+    /// The kept reference rotations (n, 4), scalar-last.
+    fn refs<'py>(&self, py: Python<'py>) -> Quats<'py> {
+        quat_array(py, self.inner.refs().to_vec())
+    }
+
+    #[getter]
+    fn tol(&self) -> f64 {
+        self.inner.tol()
+    }
+}
+constraint_methods!(StaticJoint);
+signed_distance_method!(StaticJoint);
+
+/// Indices (ascending) of `q` thinned so that no two kept rotations are
+/// within `min_angle` radians (`jointsom_core::fixed::thin`).
+#[pyfunction]
+fn quat_thin<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, min_angle: f64) -> PyResult<Bound<'py, PyArray1<usize>>> {
+    let q = quats(&q, "q")?;
+    let r = py.detach(|| jointsom_core::fixed::thin(q, min_angle)).map_err(to_py)?;
+    Ok(r.into_pyarray(py))
+}
+
+/// The largest rotation angle (radians) from the mean rotation of `q`
+/// (`jointsom_core::fixed::spread`).
+#[pyfunction]
+fn quat_spread(q: PyReadonlyArray2<'_, f64>) -> PyResult<f64> {
+    jointsom_core::fixed::spread(quats(&q, "q")?).map_err(to_py)
+}
+
 /// An elliptic swing cone (two half-angles); twist free.
 #[pyclass(module = "jointsom._core", frozen)]
 struct EllipticCone {
@@ -698,6 +742,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quat_twist_angle, m)?)?;
     m.add_function(wrap_pyfunction!(training_plan, m)?)?;
     m.add_function(wrap_pyfunction!(simd_info, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_thin, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_spread, m)?)?;
+    m.add_class::<StaticJoint>()?;
     m.add_class::<Cone>()?;
     m.add_class::<EllipticCone>()?;
     m.add_class::<CapCone>()?;

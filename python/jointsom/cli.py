@@ -135,7 +135,9 @@ def _read(path, scalar_first):
     from .io import read_quaternions
 
     arr = read_quaternions(path)
-    q, _ = as_quats(arr, scalar_first=scalar_first, name=str(path))
+    # CSV columns are named (qx,qy,qz,qw): --scalar-first is for NPY rows.
+    npy = str(path).lower().endswith(".npy")
+    q, _ = as_quats(arr, scalar_first=scalar_first and npy, name=str(path))
     return q
 
 

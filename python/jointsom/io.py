@@ -94,6 +94,9 @@ def read_quaternions(path, *, scalar_first: bool = False) -> np.ndarray:
     functions that use it). Values are not checked here beyond being
     numbers; the functions that take quaternions check them.
 
+    ``scalar_first`` is accepted for symmetry with the writers and does
+    not change the result: neither format is reordered here.
+
     Raises
     ------
     DataFileError
@@ -179,7 +182,10 @@ def _is_float(s: str) -> bool:
 def write_quaternions_csv(path, q, extra: dict | None = None) -> None:
     """Write quaternions (scalar-last ``(n, 4)``) as a CSV with a
     ``qx,qy,qz,qw`` header and optional extra columns, atomically.
-    Floats are written with ``repr`` precision (exact round trip)."""
+    Floats are written with ``repr`` precision (exact round trip). A
+    ``scipy.spatial.transform.Rotation`` is written as its ``as_quat()``."""
+    if hasattr(q, "as_quat") and callable(q.as_quat):
+        q = q.as_quat()
     q = np.asarray(q, dtype=np.float64)
     extra = extra or {}
     with atomic_write(path, "w", newline="", encoding="utf-8") as f:

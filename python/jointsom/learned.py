@@ -222,8 +222,9 @@ class LearnedConstraint:
         if self.axis_ is None:
             raise InvalidParameterError("This LearnedConstraint has no rest axis (axis=None, e.g. a leaf joint); limb "
                                         "directions need one: refit with axis=(x, y, z), or pass --axis X,Y,Z.")
-        arr = self.samples_ if q is None else as_quats(q, scalar_first=scalar_first)[0]
-        return _core.quat_to_limbs(np.ascontiguousarray(arr), tuple(self.axis_))
+        arr, single = (self.samples_, False) if q is None else as_quats(q, scalar_first=scalar_first)
+        limbs = _core.quat_to_limbs(np.ascontiguousarray(arr), tuple(self.axis_))
+        return limbs[0] if single else limbs
 
     def calibrate(self, recall=0.99, *, groups=None, folds=5):
         """Choose ``margin`` so that a fraction ``recall`` of held-out
@@ -332,10 +333,14 @@ class LearnedConstraint:
         instead). Scalar-last ``(x, y, z, w)`` in and out unless
         ``scalar_first``.
 
-        A known limit: rarely (0 to 4 of about 2000 invalid cone queries per
-        trained map) a long step lands past a boundary that its path
-        crossed earlier, up to about ``0.7 * h_`` deeper: the answer is
-        valid, but not the nearest valid point."""
+        Known limits (pinned by strict-xfail tests in
+        ``tests/unit/test_learned_properties.py``): a long step can land past
+        a boundary that its path crossed earlier, up to about ``0.7 * h_``
+        deeper (0 to 4 of about 2000 invalid cone queries per 2-D map; about
+        3% of invalid queries within ``8 * h_`` of a 3-D swing-and-twist set
+        at ``margin=0``); and a query far from the data can end up to about
+        ``1.4 * h_`` farther away than its nearest training sample. The
+        answer is always valid, but then not the nearest valid point."""
         inner = self._fitted()
         if self.mode == "paper" and self.status_ == "learned":
             return self.som_.correct(q, scalar_first=scalar_first)

@@ -589,7 +589,7 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
             this_axis = None if a is None else np.asarray(a)
         else:
             q = read_quaternions(p)
-            if scalar_first:
+            if scalar_first and fmt == "npy":  # CSV columns are named: never reordered
                 q = np.ascontiguousarray(q[:, [1, 2, 3, 0]])
         if this_axis is not None:
             if axis is None:

@@ -328,7 +328,6 @@ def test_one_row_broadcasts_against_many_in_either_order():
         assert_identical(fn(b, a), fn(b, np.broadcast_to(a, b.shape).copy()), fn.__name__)
 
 
-@pytest.mark.xfail(strict=True, reason="learned.py LearnedConstraint.limbs returns shape (1, 3) for one quaternion")
 def test_learned_limbs_of_one_quaternion_has_no_leading_axis():
     # Every other one-quaternion query answers without the leading axis
     # (quat.limb(q) is (3,)).
@@ -373,8 +372,6 @@ def test_scalar_last_only_callables_take_rotation_batches(name):
     assert_identical(ROTATION_CASES[name](r), ROTATION_CASES[name](r.as_quat()), name)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="io.py write_quaternions_csv calls np.asarray(q) on a Rotation (no as_quats)")
 def test_write_quaternions_csv_takes_a_rotation(tmp_path):
     r = _rot(queries())
     io.write_quaternions_csv(tmp_path / "r.csv", r)
@@ -402,7 +399,6 @@ def test_load_joint_reads_scalar_first_npy_tracks(tmp_path):
     assert_identical(load_joint(tmp_path / "last.npy").quaternions, q, "npy scalar-last")
 
 
-@pytest.mark.xfail(strict=True, reason="motion.py load_joint rolls the columns of CSV tracks too, not only NPY rows")
 def test_load_joint_leaves_named_csv_columns_alone_with_scalar_first(tmp_path):
     # Documented: "scalar_first: NPY rows are (w, x, y, z)"; a CSV names its
     # columns (qx,qy,qz,qw), so the flag must not reorder them.

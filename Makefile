@@ -25,11 +25,11 @@ test-rust:
 	else echo "clippy is not installed: lints not checked"; fi
 	cargo test -p jointsom-core --release
 	@# The tests above ran at this CPU's best vector level; run the
-	@# non-fuzz ones again at each lower level it has (the query level and
-	@# the training kernel are read once per process).
-	@cargo run -q --release -p jointsom-core --example simd_levels | sed '$$d' | while read level kernel; do \
-		echo "jointsom-core tests at $$level ($$kernel):"; \
-		JOINTSOM_SIMD=$$level JOINTSOM_KERNEL=$$kernel cargo test -q -p jointsom-core --release --lib --test one_pass --test properties --test edges || exit 1; \
+	@# non-fuzz ones again at each lower level it has (JOINTSOM_SIMD sets
+	@# the level of everything, read once per process).
+	@cargo run -q --release -p jointsom-core --example simd_levels | sed '$$d' | while read level; do \
+		echo "jointsom-core tests at $$level:"; \
+		JOINTSOM_SIMD=$$level cargo test -q -p jointsom-core --release --lib --test one_pass --test properties --test edges || exit 1; \
 	done
 
 simd-levels:

@@ -66,7 +66,6 @@ Markdown table goes to stdout and, atomically, to
 from __future__ import annotations
 
 import argparse
-import datetime
 import gc
 import importlib.metadata
 import os
@@ -179,7 +178,7 @@ def machine_line() -> str:
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     return (
         f"machine: {cpu_model()}; {os.cpu_count()} cores; "
-        f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M UTC}; "
+        f"vector level {js._core.simd_info()['level']}; "
         f"Python {platform.python_version()}; numpy {np.__version__}; "
         f"minisom {minisom_version()}; jointsom {js.__version__}; "
         f"{env}; load average {load}"

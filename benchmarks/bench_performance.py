@@ -1,4 +1,4 @@
-"""Performance benchmark (issue 6): training and queries against the named
+"""Performance benchmark: training and queries against the named
 competitors, in one run on this machine, as medians and ratios.
 
 Everything uses the paper's headline set-up (5000 cone quaternions, 30 x 30
@@ -374,7 +374,7 @@ def machine_line():
         pass
     import scipy
 
-    return (f"machine: {model}; {os.cpu_count()} cores; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
+    return (f"machine: {model}; {os.cpu_count()} cores; vector level {js._core.simd_info()['level']}; "
             f"Python {platform.python_version()}; numpy {np.__version__}; scipy {scipy.__version__}; "
             f"jointsom {js.__version__}; load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
@@ -446,7 +446,7 @@ def main(argv=None):
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(args.out, "w", encoding="utf-8") as f:
-        f.write(f"## Performance (issue 6)\n\n{machine}\n\n{text}\n")
+        f.write(f"## Performance\n\n{machine}\n\n{text}\n")
     print(f"\nwrote {args.out} and {args.out.parent / 'growth.png'}")
     return 0
 

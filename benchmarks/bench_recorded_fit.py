@@ -40,8 +40,12 @@ def compare(name, q, test, full):
            "default_epochs": default.som_.n_epochs_, "tol": default.tol}
     if full:
         paper, t_paper = fit(q, tol=0.0)
+        valid = paper.is_valid(test)
+        # For scale: two fits by the paper's rule that differ only in seed.
+        other = js.LearnedConstraint(random_state=1, tol=0.0).fit(q)
         row.update(paper_s=t_paper, paper_epochs=paper.som_.n_epochs_,
-                   agree=float(np.mean(default.is_valid(test) == paper.is_valid(test))))
+                   agree=float(np.mean(default.is_valid(test) == valid)),
+                   seeds=float(np.mean(other.is_valid(test) == valid)))
     return row
 
 
@@ -62,13 +66,19 @@ def main(argv=None):
     lines = ["# Fitting recorded motion", "",
              "Default `LearnedConstraint` fit (30 x 30 map) against the paper's rule (`tol=0`, up to 10,000 "
              "epochs) on the same data; agreement of `is_valid` on 100,000 random orientations.", "",
-             "| set | frames | kept | default: time, epochs | tol = 0: time, epochs | is_valid agreement |",
-             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+             "| set | frames | kept | default: time, epochs | tol = 0: time, epochs | is_valid agreement "
+             "| tol = 0, another seed: agreement |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         paper = f"{r['paper_s']:.1f} s, {r['paper_epochs']}" if "paper_s" in r else "not run"
         agree = f"{100 * r['agree']:.3f}%" if "agree" in r else ""
+        seeds = f"{100 * r['seeds']:.3f}%" if "seeds" in r else ""
         lines.append(f"| {r['set']} | {r['frames']} | {r['kept']} | {r['default_s']:.1f} s, {r['default_epochs']} "
-                     f"(tol {r['tol']:g}) | {paper} | {agree} |")
+                     f"(tol {r['tol']:g}) | {paper} | {agree} | {seeds} |")
+    within = all(r["agree"] >= r["seeds"] for r in rows if "seeds" in r)
+    lines += ["", "The last column is the agreement of two fits by the paper's rule that differ only in their seed, "
+              "for scale: the default's disagreement with the paper's rule is "
+              + ("within it on every set." if within else "NOT within it on every set.")]
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -2,8 +2,9 @@
 precomputed boundary set, against LearnedConstraint.correct() and the true
 cone. Run: .venv/bin/python benchmarks/spikes/mesh_correction.py
 
-Results and discussion: docs/research/learned-constraint.md, "A faster
-correction?". Quaternions are scalar-last (x, y, z, w) throughout.
+Results and discussion: docs/design/learned-constraint.md, "A precomputed
+boundary instead of the correction loop". Quaternions are scalar-last
+(x, y, z, w) throughout.
 """
 import numpy as np
 from scipy.spatial import cKDTree

@@ -6,10 +6,19 @@ Quaternion convention, everywhere: **scalar-last** ``(x, y, z, w)`` as in
 ``scipy.spatial.transform.Rotation``; pass ``scalar_first=True`` for
 ``(w, x, y, z)``; ``Rotation`` objects are accepted. Hamilton product,
 active rotations. The limb's rest axis is +x unless an ``axis`` is given.
+
+This namespace is the product: the estimators (:class:`QuaternionSOM`,
+:class:`LearnedConstraint`), the exact constraints, quaternion math,
+sampling, motion readers and files. Further modules: :mod:`jointsom.plots`
+(figures of a learned region, ``pip install jointsom[plot]``),
+:mod:`jointsom.executors` (local and ``dask://`` runs) and
+:mod:`jointsom.cli`. The paper's experiments and benchmarks (Figure 2
+sweeps, report, baselines, compare, recorded-motion evaluation) are the
+subpackage :mod:`jointsom.paper` (``pip install jointsom[paper]``), which
+``import jointsom`` does not import.
 """
 
-__version__ = "0.1.0"
-
+from ._version import __version__
 from .constraint import (
     BOUNDARY_TOL,
     ConeConstraint,
@@ -21,6 +30,7 @@ from .errors import (
     DataFileError,
     InvalidParameterError,
     InvalidQuaternionError,
+    MissingDependencyError,
     ModelFileError,
     NonUnitQuaternionWarning,
     NotFittedError,
@@ -90,6 +100,7 @@ __all__ = [
     "QuaternionTypeError",
     "DataFileError",
     "ModelFileError",
+    "MissingDependencyError",
     "NotFittedError",
     "NonUnitQuaternionWarning",
 ]

@@ -1,7 +1,8 @@
 """The ``jointsom`` command line.
 
 Every failure prints one line ``jointsom: error: ...`` on stderr and exits
-non-zero (2 for bad input or usage, 130 when interrupted); no traceback.
+non-zero (2 for bad input, usage or a missing optional dependency, 130
+when interrupted); no traceback.
 A reader that stops early (``jointsom check ... | head -1``) ends the
 command quietly with 141, as a Unix tool killed by SIGPIPE does. NumPy's
 floating-point warnings (a NaN or infinity on its way) are errors here,
@@ -23,8 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import NonUnitQuaternionWarning, NotAModelError, NumericalError, OutputFormatError
+from ._version import __version__
+from .errors import (
+    MissingDependencyError,
+    NonUnitQuaternionWarning,
+    NotAModelError,
+    NumericalError,
+    OutputFormatError,
+)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -69,7 +76,7 @@ def _fmt(x):
 
 
 def _print_table(result, out):
-    from .experiments import PAPER_E3
+    from .paper.experiments import PAPER_E3
 
     c, s = result["config"], result["summary"]
     print(
@@ -100,7 +107,7 @@ def _print_table(result, out):
 
 
 def cmd_reproduce(args):
-    from .experiments import reproduce
+    from .paper.experiments import reproduce
 
     bar = None
     if not args.json and not args.quiet and sys.stderr.isatty():
@@ -384,7 +391,7 @@ def cmd_plot(args):
 
 
 def cmd_evaluate_motion(args):
-    from .motion_eval import evaluate_motion, format_motion_table
+    from .paper.motion_eval import evaluate_motion, format_motion_table
 
     result = evaluate_motion(args.data, args.out, quick=args.quick, seed=args.seed, n_random=args.random)
     print(format_motion_table(result))
@@ -397,8 +404,8 @@ def cmd_evaluate_motion(args):
 def cmd_experiment(args):
     import time
 
-    from .experiments import EXPERIMENTS, sweep
-    from .report import build_report
+    from .paper.experiments import EXPERIMENTS, sweep
+    from .paper.report import build_report
 
     exps = list(EXPERIMENTS) if args.which == "all" else [args.which]
     t0 = time.perf_counter()
@@ -427,7 +434,7 @@ def cmd_experiment(args):
 
 
 def cmd_compare(args):
-    from .compare import compare, format_table
+    from .paper.compare import compare, format_table
 
     plot = None
     if args.out:
@@ -551,7 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     em = sub.add_parser("evaluate-motion", help="held-out recall against random-orientation volume on the shared "
                         "shoulder recordings, against the baselines")
-    em.add_argument("--data", default="../shared/data", help="folder with mocap/cmu and mocap/deepmimic")
+    em.add_argument("--data", required=True, metavar="FOLDER",
+                    help="folder with the recordings: mocap/cmu/01_01.bvh and mocap/deepmimic/humanoid3d_*.txt")
     em.add_argument("--out", default="motion-results", help="output folder (motion.json, motion.md, PNGs)")
     em.add_argument("--quick", action="store_true", help="fewer parts and random orientations (smoke test)")
     em.add_argument("--random", type=int, default=100_000, help="uniform random orientations for the volume")
@@ -668,6 +676,9 @@ def main(argv=None) -> int:
         return EXIT_INTERRUPTED
     except RuntimeWarning as exc:  # one of NUMPY_NUMERICAL_WARNINGS, raised by the filter above
         print(f"jointsom: error: {_numerical_error(exc, args)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MissingDependencyError as exc:  # an optional package a command needs: the message names its extra
+        print(f"jointsom: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc) if not isinstance(exc, OSError) or not exc.filename else f"{exc.filename}: {exc.strerror}"

@@ -30,14 +30,14 @@ class ConeConstraint:
     ----------
     max_angle_deg : float
         Half-angle of the cone in degrees, in [0, 180].
-    axis : array_like, shape (3,)
-        The rest direction of the limb (default +x, the paper's).
+    axis : array_like of shape (3,), default=X_AXIS
+        The rest direction of the limb (+x, the paper's).
 
     Examples
     --------
     >>> import jointsom as js
     >>> cone = js.ConeConstraint(90)
-    >>> q = js.from_limb([-1.0, 1.0, 0.0])        # 135 degrees from +x
+    >>> q = js.from_limb([-0.6, 0.8, 0.0])        # 127 degrees from +x
     >>> bool(cone.is_valid(q))
     False
     >>> round(float(cone.swing_angle(cone.correct(q))), 6)
@@ -116,11 +116,22 @@ class EllipticConeConstraint(_SwingRegionConstraint):
     ----------
     a_deg, b_deg : float
         Half-angles in degrees, in (0, 180).
-    axis : array_like, shape (3,)
-        Rest direction of the limb (default +x).
-    toward : array_like, shape (3,)
+    axis : array_like of shape (3,), default=X_AXIS
+        Rest direction of the limb (+x).
+    toward : array_like of shape (3,), default=(0.0, 1.0, 0.0)
         Any direction not parallel to ``axis``; its perpendicular part is
-        the direction of ``a_deg`` (default +y).
+        the direction of ``a_deg`` (+y).
+
+    Examples
+    --------
+    >>> import jointsom as js
+    >>> ellipse = js.EllipticConeConstraint(90, 45)     # wide towards +y, narrow towards +z
+    >>> toward_y = js.from_limb([0.6, 0.8, 0.0])        # 53 degrees towards +y
+    >>> toward_z = js.from_limb([0.6, 0.0, 0.8])        # 53 degrees towards +z
+    >>> ellipse.is_valid([toward_y, toward_z]).tolist()
+    [True, False]
+    >>> bool(ellipse.is_valid(ellipse.correct(toward_z)))
+    True
     """
 
     def __init__(self, a_deg, b_deg, axis=X_AXIS, toward=(0.0, 1.0, 0.0)):
@@ -135,7 +146,28 @@ class ConeMinusConeConstraint(_SwingRegionConstraint):
     ``axis``, minus those strictly within ``hole_angle_deg`` of
     ``hole_center`` (a kidney shape when the hole bites into the edge);
     twist free. The nearest valid orientation is exact (closest point on the
-    boundary arcs, or a corner where the circles cross)."""
+    boundary arcs, or a corner where the circles cross).
+
+    Parameters
+    ----------
+    max_angle_deg : float
+        Half-angle of the outer cone in degrees, in [0, 180].
+    hole_center : array_like of shape (3,)
+        Direction of the hole's centre.
+    hole_angle_deg : float
+        Half-angle of the hole in degrees, in [0, 180].
+    axis : array_like of shape (3,), default=X_AXIS
+        Rest direction of the limb (+x).
+
+    Examples
+    --------
+    >>> import jointsom as js
+    >>> kidney = js.ConeMinusConeConstraint.kidney()    # 80 degrees about +x, a bite towards +y
+    >>> kidney.is_valid(js.from_limb([[0.6, 0.0, 0.8], [0.28, 0.96, 0.0]])).tolist()
+    [True, False]
+    >>> round(float(kidney.signed_distance(js.from_limb([1.0, 0.0, 0.0]), degrees=True)))
+    -35
+    """
 
     def __init__(self, max_angle_deg, hole_center, hole_angle_deg, axis=X_AXIS):
         self.max_angle_deg, self.hole_center, self.hole_angle_deg, self.axis = (
@@ -158,7 +190,29 @@ class SwingTwistConstraint(_ExactConstraint):
     about ``axis``) within ``[twist_min_deg, twist_max_deg]``. The valid set
     is three-dimensional. ``correct`` finds the nearest valid orientation by
     rotation angle numerically (closed-form best twist per swing, searched
-    over swings); :meth:`clamp_separately` is the engine-style clamp."""
+    over swings); :meth:`clamp_separately` is the engine-style clamp.
+
+    Parameters
+    ----------
+    max_swing_deg : float
+        Largest swing of the limb from ``axis``, degrees in [0, 180].
+    twist_min_deg, twist_max_deg : float
+        The twist range about ``axis``, degrees in [-180, 180].
+    axis : array_like of shape (3,), default=X_AXIS
+        Rest direction of the limb (+x).
+
+    Examples
+    --------
+    >>> import jointsom as js
+    >>> limit = js.SwingTwistConstraint(80, -40, 40)
+    >>> twist = [0.5, 0.0, 0.0, 0.75 ** 0.5]                  # 60 degrees about +x
+    >>> q = js.multiply(js.from_limb([0.6, 0.8, 0.0]), twist)  # swing 53, then the twist
+    >>> [round(float(a)) for a in limit.angles(q)], bool(limit.is_valid(q))
+    ([53, 60], False)
+    >>> fixed = limit.correct(q)                               # the nearest valid rotation
+    >>> bool(limit.is_valid(fixed)), round(float(limit.angles(fixed)[1]))
+    (True, 40)
+    """
 
     def __init__(self, max_swing_deg, twist_min_deg, twist_max_deg, axis=X_AXIS):
         self.max_swing_deg, self.twist_min_deg, self.twist_max_deg, self.axis = (

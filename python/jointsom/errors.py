@@ -19,6 +19,7 @@ __all__ = [
     "OutputFormatError",
     "NumericalError",
     "NotFittedError",
+    "MissingDependencyError",
     "NonUnitQuaternionWarning",
 ]
 
@@ -81,6 +82,16 @@ class NumericalError(ValueError):
 
 class NotFittedError(ValueError, AttributeError):
     """A model used before ``fit`` (scikit-learn's convention)."""
+
+
+class MissingDependencyError(ImportError):
+    """An optional dependency that a feature needs is not installed; the
+    message names the extra that installs it (``pip install jointsom[plot]``).
+    ``extra`` is that extra's name, ``name`` the module that failed to import."""
+
+    def __init__(self, message, *, name, extra):
+        super().__init__(message, name=name)
+        self.extra = extra
 
 
 class NonUnitQuaternionWarning(UserWarning):

@@ -2,7 +2,8 @@
 
 Both take the same picklable task function and arguments and yield results
 as they complete, so a sweep runs unchanged on a laptop or on a lab's
-``dask.distributed`` scheduler (``dask://HOST:PORT``).
+``dask.distributed`` scheduler (``dask://HOST:PORT``; ``pip install
+jointsom[dask]``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from ._optional import import_optional
 from .errors import InvalidParameterError
 
 __all__ = ["LocalExecutor", "DaskExecutor", "make_executor"]
@@ -69,22 +71,17 @@ class LocalExecutor:
 
 class DaskExecutor:
     """Runs on an existing ``dask.distributed`` scheduler at ``address``
-    (``tcp://HOST:PORT``). Needs the ``distributed`` package here and
-    ``jointsom`` installed on the workers."""
+    (``tcp://HOST:PORT``). Needs the ``distributed`` package here (the
+    ``dask`` extra) and ``jointsom`` installed on the workers."""
 
     def __init__(self, address: str):
         self.address = address
         self._client = None
 
     def __enter__(self):
+        distributed = import_optional("distributed", extra="dask", purpose="--executor dask://HOST:PORT")
         try:
-            from distributed import Client
-        except ImportError:  # pragma: no cover - distributed is a test dependency
-            raise InvalidParameterError(
-                "--executor dask://... needs the 'distributed' package: pip install distributed"
-            ) from None
-        try:
-            self._client = Client(self.address, timeout="10s")
+            self._client = distributed.Client(self.address, timeout="10s")
         except OSError as exc:
             raise InvalidParameterError(f"Could not reach a Dask scheduler at {self.address}: {exc}") from None
         return self

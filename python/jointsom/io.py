@@ -1,9 +1,14 @@
-"""Files: quaternion tables (CSV, NPY) and versioned JSON model files.
+"""Files: quaternion tables (CSV, NPY), versioned JSON model files and
+append-only result logs.
 
 Quaternion files name their columns: a CSV header must contain ``qx, qy,
 qz, qw`` (any order, other columns ignored); an ``.npy`` holds an ``(n, 4)``
 array, scalar-last unless ``scalar_first=True``. Model files are JSON, never
-pickle. Everything we write goes through :func:`atomic_write`.
+pickle: a head (format, schema version, model kind, quaternion order) and
+the body the model's own ``to_dict()`` gives; reading dispatches on the
+``model`` field to that class's ``from_dict()``. The model classes register
+themselves (:func:`register_model`), so this module imports none of them.
+Everything we write goes through :func:`atomic_write`.
 """
 
 from __future__ import annotations
@@ -12,7 +17,6 @@ import contextlib
 import csv
 import io as _io
 import json
-import math
 import os
 import tempfile
 import warnings
@@ -20,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, _core
-from ._validation import UNIT_TOL
+from ._schema import MODEL_FORMAT, MODEL_SCHEMA_VERSION
+from ._schema import field as _field
+from ._version import __version__
 from .errors import DataFileError, ModelFileError, NotAModelError
 
 __all__ = [
@@ -30,17 +35,12 @@ __all__ = [
     "save_model",
     "load_model",
     "atomic_write",
+    "register_model",
     "MODEL_FORMAT",
     "MODEL_SCHEMA_VERSION",
     "QUAT_COLUMNS",
 ]
 
-MODEL_FORMAT = "jointsom-model"
-#: 2 added LearnedConstraint models (with their samples); version 1 files (maps) are still read.
-#: 3: learned models record ``status`` ("learned" or "static"),
-#: ``min_spacing``, ``static_tol``, ``n_input`` and ``spread``; ``axis`` may
-#: be null; a static model has no map.
-MODEL_SCHEMA_VERSION = 3
 #: Column names of quaternion tables, scalar-last.
 QUAT_COLUMNS = ("qx", "qy", "qz", "qw")
 #: Model files larger than this are refused before parsing.
@@ -206,61 +206,37 @@ def _cell(v):
 
 # -- model files ----------------------------------------------------------------------
 
+#: The kinds of model a file may hold (its ``model`` field); schema
+#: version 1 files hold the first only.
+MODEL_KINDS = ("QuaternionSOM", "LearnedConstraint")
+#: The class that reads each kind, filled in by :func:`register_model`.
+_MODEL_CLASSES: dict[str, type] = {}
 
-def _som_doc(model) -> dict:
-    som = model._fitted()
-    params = model.get_params()
-    params.pop("progress")
-    params.pop("random_state")
-    rows, cols, layers = som.shape
-    return {
-        "params": params,
-        "lattice": {"rows": rows, "cols": cols, "layers": layers},
-        "prototypes": som.prototypes().tolist(),
-        "training": {
-            "seed": model.seed_,
-            "n_epochs": model.n_epochs_,
-            "converged": model.converged_,
-            "n_train": model.n_train_,
-            "fit_seconds": model.fit_seconds_,
-        },
-    }
+
+def register_model(cls):
+    """Class decorator: files whose ``model`` field is ``cls.__name__`` (one
+    of :data:`MODEL_KINDS`) are read by ``cls.from_dict`` and written from
+    ``cls.to_dict``."""
+    if cls.__name__ not in MODEL_KINDS:
+        raise TypeError(f"{cls.__name__} is not a model kind of the file format ({', '.join(MODEL_KINDS)}).")
+    _MODEL_CLASSES[cls.__name__] = cls
+    return cls
 
 
 def save_model(model, path, *, metadata: dict | None = None) -> None:
     """Write a fitted :class:`QuaternionSOM` or :class:`LearnedConstraint`
     as versioned JSON, atomically. ``metadata`` (JSON-able, for example the
     source files and joint) is stored under ``"source"``."""
-    from .learned import LearnedConstraint
-
-    head = {
+    if not isinstance(model, tuple(_MODEL_CLASSES.values())):
+        raise TypeError(f"save_model writes {' or '.join(MODEL_KINDS)} models, got {type(model).__name__}.")
+    doc = {
         "format": MODEL_FORMAT,
         "schema_version": MODEL_SCHEMA_VERSION,
         "model": type(model).__name__,
         "written_by": f"jointsom {__version__}",
         "quaternion_order": "xyzw",
+        **model.to_dict(),
     }
-    if isinstance(model, LearnedConstraint):
-        model._fitted()
-        p = model.get_params()
-        doc = {
-            **head,
-            "status": model.status_,
-            "params": {"k": p["k"], "margin": float(p["margin"]), "reach": p["reach"], "max_iter": p["max_iter"],
-                       "mode": p["mode"], "axis": None if model.axis_ is None else [float(v) for v in model.axis_],
-                       "min_spacing": float(p["min_spacing"]), "static_tol": float(p["static_tol"])},
-            "n_input": int(model.n_input_),
-            "spread": float(model.spread_),
-        }
-        if model.status_ == "static":
-            doc["params"].update(shape=[p["rows"], p["cols"], p["layers"]], tol=float(p["tol"]),
-                                 random_state=p["random_state"] if isinstance(p["random_state"], int) else None)
-        else:
-            doc.update(som=_som_doc(model.som_), h=model.h_, owners=model.owners_.tolist(),
-                       kept=None if model.kept_ is None else model.kept_.tolist())
-        doc.update(samples=model.samples_.tolist(), calibration=model.calibration_)
-    else:
-        doc = {**head, **_som_doc(model)}
     if metadata:
         doc["source"] = metadata
     try:
@@ -272,41 +248,15 @@ def save_model(model, path, *, metadata: dict | None = None) -> None:
         f.write("\n")
 
 
-def _field(doc, key, path, where=""):
-    if not isinstance(doc, dict) or key not in doc:
-        raise ModelFileError(f"{path}: missing field `{where}{key}`; the file is not a complete jointsom model.")
-    return doc[key]
-
-
-def _typed(value, types, name, path, what):
-    if isinstance(value, bool) and bool not in types or not isinstance(value, types):
-        raise ModelFileError(f"{path}: field `{name}` is {value!r}; expected {what}.")
-    return value
-
-
-def _array(value, shape, name, path, what):
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"{path}: field `{name}` is not a rectangular array of numbers; expected {what}.") from None
-    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
-        raise ModelFileError(f"{path}: field `{name}` has shape {arr.shape}; expected {what}.")
-    if not np.isfinite(arr).all():
-        raise ModelFileError(f"{path}: field `{name}` holds non-finite numbers; expected finite values.")
-    return arr
-
-
-MODEL_KINDS = ("QuaternionSOM", "LearnedConstraint")
-
-
 def load_model(path):
     """Read a model file written by :func:`save_model`: a
     :class:`QuaternionSOM` or a :class:`LearnedConstraint`.
 
-    Every field is checked: format and schema version (1 and 2 are read;
-    version 1 files hold maps only), parameters, lattice, and arrays of
-    the right shape of finite numbers. The error names the broken field.
-    Source metadata, if any, is in the model's ``source_`` attribute.
+    Every field is checked: format and schema version (1 to
+    :data:`MODEL_SCHEMA_VERSION` are read; version 1 files hold maps only),
+    parameters, lattice, and arrays of the right shape of finite numbers.
+    The error names the broken field. Source metadata, if any, is in the
+    model's ``source_`` attribute.
 
     Raises
     ------
@@ -356,174 +306,9 @@ def load_model(path):
                              f"(schema version {version}).")
     if _field(doc, "quaternion_order", path) != "xyzw":
         raise ModelFileError(f"{path}: field `quaternion_order` is {doc['quaternion_order']!r}; expected 'xyzw'.")
-    if kind == "QuaternionSOM":
-        model = _som_from_doc(doc, path, "")
-    else:
-        model = _learned_from_doc(doc, path, version)
+    model = _MODEL_CLASSES[kind].from_dict(doc, schema_version=version, path=path)
     source = doc.get("source")
     model.source_ = source if isinstance(source, dict) else None
-    return model
-
-
-def _som_from_doc(doc, path, where):
-    from .som import SCHEDULE_FIELDS, QuaternionSOM
-
-    params = _typed(_field(doc, "params", path, where), (dict,), f"{where}params", path, "an object")
-    kwargs = {}
-    for k in (*SCHEDULE_FIELDS, "max_epochs", "init_range"):
-        v = _field(params, k, path, f"{where}params.")
-        kind_ = (int,) if k.endswith("period") or k == "max_epochs" else (int, float)
-        kwargs[k] = _typed(v, kind_, f"{where}params.{k}", path, "an integer" if kind_ == (int,) else "a number")
-    # (`tol` came after schema version 2's first files, which lack it: 0, the paper's rule.)
-    kwargs["tol"] = _typed(params.get("tol", 0.0), (int, float), f"{where}params.tol", path, "a number in [0, 1)")
-    kwargs["sign"] = _typed(_field(params, "sign", path, f"{where}params."), (str,), f"{where}params.sign", path,
-                            "'nearest' or 'strict'")
-    kwargs["align_signs"] = _typed(_field(params, "align_signs", path, f"{where}params."), (bool,),
-                                   f"{where}params.align_signs", path, "true or false")
-
-    lattice = _typed(_field(doc, "lattice", path, where), (dict,), f"{where}lattice", path, "an object")
-    shape = []
-    for k in ("rows", "cols", "layers"):
-        v = _typed(_field(lattice, k, path, f"{where}lattice."), (int,), f"{where}lattice.{k}", path, "an integer >= 1")
-        if v < 1:
-            raise ModelFileError(f"{path}: field `{where}lattice.{k}` is {v}; expected an integer >= 1.")
-        shape.append(v)
-    n_nodes = math.prod(shape)
-    arr = _array(_field(doc, "prototypes", path, where), (n_nodes, 4), f"{where}prototypes", path,
-                 f"({n_nodes}, 4) for a {shape[0]} x {shape[1]} x {shape[2]} lattice")
-
-    training = _typed(_field(doc, "training", path, where), (dict,), f"{where}training", path, "an object")
-    t = f"{where}training."
-    seed = _typed(_field(training, "seed", path, t), (int,), f"{t}seed", path, "an integer")
-    n_epochs = _typed(_field(training, "n_epochs", path, t), (int,), f"{t}n_epochs", path, "an integer")
-    converged = _typed(_field(training, "converged", path, t), (bool,), f"{t}converged", path, "true or false")
-    n_train = _typed(_field(training, "n_train", path, t), (int,), f"{t}n_train", path, "an integer")
-    seconds = _typed(_field(training, "fit_seconds", path, t), (int, float), f"{t}fit_seconds", path, "a number")
-
-    try:
-        model = QuaternionSOM(shape[0], shape[1], shape[2], **kwargs, random_state=seed)
-        model._checked_params()
-        model._som = _core.Som(tuple(shape), np.ascontiguousarray(arr))
-    except ValueError as exc:
-        raise ModelFileError(f"{path}: {exc}") from None
-    model.seed_ = seed
-    model.n_epochs_ = n_epochs
-    model.converged_ = converged
-    model.n_train_ = n_train
-    model.fit_seconds_ = float(seconds)
-    model.n_features_in_ = 4
-    model.training_winners_ = None
-    return model
-
-
-def _learned_from_doc(doc, path, version):
-    from .learned import LearnedConstraint
-
-    status = _field(doc, "status", path) if version >= 3 else "learned"
-    if status not in ("learned", "static"):
-        raise ModelFileError(f"{path}: field `status` is {status!r}; expected 'learned' or 'static'.")
-    params = _typed(_field(doc, "params", path), (dict,), "params", path, "an object")
-    if version >= 3:
-        extra = {k: _typed(_field(params, k, path, "params."), (int, float), f"params.{k}", path, "a number (degrees)")
-                 for k in ("min_spacing", "static_tol")}
-        n_input = _typed(_field(doc, "n_input", path), (int,), "n_input", path, "an integer")
-        spread = _typed(_field(doc, "spread", path), (int, float), "spread", path, "a number (radians)")
-    else:  # schema 2 kept every sample and knew no static joints
-        extra, n_input, spread = {"min_spacing": 0.0}, None, None
-    if status == "static":
-        return _static_from_doc(doc, path, params, extra, n_input, spread)
-    som = _som_from_doc(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"), path, "som.")
-    kw = {}
-    for k in ("k", "reach", "max_iter"):
-        kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
-    kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
-    kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
-    axis = _axis_field(params, path)
-    samples = _samples_field(doc, path)
-    owners = _field(doc, "owners", path)
-    if not isinstance(owners, list) or len(owners) != len(samples) or not all(
-        isinstance(o, int) and not isinstance(o, bool) and 0 <= o < len(som.prototypes_) for o in owners
-    ):
-        raise ModelFileError(f"{path}: field `owners` must list one node index (0 to {len(som.prototypes_) - 1}) "
-                             f"per sample ({len(samples)}).")
-    h = _typed(_field(doc, "h", path), (int, float), "h", path, "a number")
-    cal = doc.get("calibration")
-    try:
-        model = LearnedConstraint(*som.shape_, **kw, **extra, axis=axis, tol=som.tol, random_state=som.seed_)
-        model.axis_ = None if axis is None else np.asarray(as_axis_checked(axis))
-        model._build(som, np.ascontiguousarray(samples), np.asarray(owners, dtype=np.uint32))
-        model.n_input_ = len(samples) if n_input is None else n_input
-        model.spread_ = _core.quat_spread(np.ascontiguousarray(samples)) if spread is None else float(spread)
-        model.kept_ = np.arange(len(samples)) if n_input is None else _kept_field(doc, path, len(samples), n_input)
-    except ValueError as exc:
-        raise ModelFileError(f"{path}: {exc}") from None
-    if not math.isclose(model.h_, h, rel_tol=1e-9, abs_tol=1e-15):
-        raise ModelFileError(f"{path}: field `h` is {h!r} but the stored samples give {model.h_!r}; "
-                             "the samples, owners or map were changed after the file was written.")
-    model.calibration_ = cal if isinstance(cal, dict) else None
-    return model
-
-
-def _axis_field(params, path):
-    axis = _field(params, "axis", path, "params.")
-    return None if axis is None else _array(axis, (3,), "params.axis", path, "3 numbers (the rest axis) or null")
-
-
-def _samples_field(doc, path):
-    samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
-    if len(samples) == 0:
-        raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
-    with np.errstate(over="ignore", invalid="ignore"):  # huge rows: norm inf, reported below
-        norms = np.linalg.norm(samples, axis=1)
-    if not (np.abs(norms - 1) <= UNIT_TOL).all():
-        i = int(np.argmax(np.abs(norms - 1)))
-        raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "
-                             f"(|norm - 1| <= {UNIT_TOL:g}).")
-    return samples
-
-
-def _kept_field(doc, path, n, n_input):
-    kept = doc.get("kept")
-    if kept is None:
-        return None
-    if not (isinstance(kept, list) and len(kept) == n and all(isinstance(k, int) and not isinstance(k, bool) for k in kept)
-            and all(0 <= a < b for a, b in zip(kept, kept[1:])) and (not kept or 0 <= kept[0] and kept[-1] < n_input)):
-        raise ModelFileError(f"{path}: field `kept` must list, ascending, which of the {n_input} input rows are the "
-                             f"{n} samples.")
-    return np.asarray(kept, dtype=np.intp)
-
-
-def _static_from_doc(doc, path, params, extra, n_input, spread):
-    """A static joint's model: its parameters and reference rotations."""
-    from .learned import LearnedConstraint
-
-    kw = {}
-    for k in ("k", "reach", "max_iter"):
-        kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
-    kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
-    kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
-    kw["tol"] = _typed(_field(params, "tol", path, "params."), (int, float), "params.tol", path, "a number >= 0")
-    shape = _field(params, "shape", path, "params.")
-    if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(v, int) and not isinstance(v, bool) for v in shape)):
-        raise ModelFileError(f"{path}: field `params.shape` is {shape!r}; expected [rows, cols, layers].")
-    seed = params.get("random_state")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise ModelFileError(f"{path}: field `params.random_state` is {seed!r}; expected an integer or null.")
-    axis = _axis_field(params, path)
-    samples = _samples_field(doc, path)
-    try:
-        model = LearnedConstraint(*shape, **kw, **extra, axis=axis, random_state=seed)
-        model.axis_ = None if axis is None else np.asarray(as_axis_checked(axis))
-        tol = float(np.radians(model.static_tol))
-        model._set_static(_core.StaticJoint(np.ascontiguousarray(samples), tol))
-    except ValueError as exc:
-        raise ModelFileError(f"{path}: {exc}") from None
-    if len(model.samples_) != len(samples):
-        raise ModelFileError(f"{path}: field `samples` holds rotations within static_tol / 10 of each other; "
-                             "the file was changed after it was written.")
-    model.n_input_, model.spread_, model.kept_ = n_input, float(spread), None
-    cal = doc.get("calibration")
-    model.calibration_ = cal if isinstance(cal, dict) else None
     return model
 
 
@@ -545,12 +330,6 @@ def _motion_kind(path: Path) -> str | None:
         return "CSV quaternion track"
     return {".bvh": "BVH motion file", ".npy": "NPY quaternion track", ".csv": "CSV quaternion track"}.get(
         path.suffix.lower())
-
-
-def as_axis_checked(axis):
-    from ._validation import as_axis
-
-    return as_axis(axis, "params.axis")
 
 
 def _reject_constant(name):

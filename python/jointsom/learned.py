@@ -3,7 +3,7 @@
 It trains the paper's :class:`QuaternionSOM` and keeps the training
 samples; the map is the index and local tangent-space hulls of the nearest
 samples decide validity and give the correction (see
-``jointsom_core::learned`` and ``docs/research/learned-constraint.md`` for
+``jointsom_core::learned`` and ``docs/design/learned-constraint.md`` for
 the design and the alternatives measured). Quaternions are scalar-last
 ``(x, y, z, w)`` unless ``scalar_first=True``; ``Rotation`` objects are
 accepted.
@@ -11,29 +11,42 @@ accepted.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _core
+from ._schema import MODEL_SCHEMA_VERSION
+from ._schema import array as _array
+from ._schema import field as _field
+from ._schema import typed as _typed
 from ._validation import UNIT_TOL, as_axis, as_quats, check_choice, check_float, check_int, one_quat, output_quats, output_rows
-from .errors import InvalidParameterError, NotFittedError
+from .base import BaseEstimator
+from .errors import InvalidParameterError, ModelFileError
+from .io import load_model, register_model, save_model
 from .quat import X_AXIS, align_hemisphere
 from .som import QuaternionSOM
 
 __all__ = ["LearnedConstraint"]
 
 
-class LearnedConstraint:
+@register_model
+class LearnedConstraint(BaseEstimator):
     """Valid orientations learned from samples: ``is_valid``, ``correct``
     onto the learned boundary, ``signed_distance``.
 
+    Quaternions are scalar-last ``(x, y, z, w)`` (scipy's order) in every
+    method unless ``scalar_first=True``; ``Rotation`` objects are accepted.
+
     Parameters
     ----------
-    rows, cols, layers : int
-        The map (the paper's 30 x 30 by default; ``layers > 1`` for a 3-D
-        lattice, e.g. swing-plus-twist data).
-    k : int
+    rows, cols : int, default=30
+    layers : int, default=1
+        The map (the paper's 30 x 30; ``layers > 1`` for a 3-D lattice,
+        e.g. swing-plus-twist data).
+    k : int, default=16
         Samples per local hull (16 suits 2-D swing data; try 32 for 3-D sets).
-    margin : float
+    margin : float, default=0.5
         Tolerance outside the local hulls, in units of ``h_`` (the median
         nearest-neighbour angle of the samples). 0 accepts only the hulls
         (tighter); the default 0.5 makes up for the samples lying about
@@ -42,15 +55,15 @@ class LearnedConstraint:
         :meth:`calibrate` chooses it from held-out parts of the data, which
         recorded motion needs (frames along a trajectory sample the range
         of motion far more densely along it than across it).
-    reach : int
+    reach : int, default=4
         Lattice radius of the candidate search around the winning node.
-    max_iter : int
+    max_iter : int, default=16
         Correction steps onto the boundary.
-    mode : {"learned", "paper"}
+    mode : {"learned", "paper"}, default="learned"
         ``"paper"``: ``correct`` returns the winning prototype (the paper's
         behaviour, unchanged); validity is still the learned one.
-    axis : array_like (3,) or None
-        The limb's rest axis in the joint frame (default +x, the paper's).
+    axis : array_like of shape (3,) or None, default=X_AXIS
+        The limb's rest axis in the joint frame (+x, the paper's).
         Validity and correction work on whole rotations and do not use it;
         it is kept for the limb-direction views (:meth:`limbs`, plots), the
         swing/twist split and model files. For BVH joints it is the child
@@ -82,8 +95,12 @@ class LearnedConstraint:
         all of 100,000 random orientations (``benchmarks/bench_recorded_fit.py``);
         on small sets it changes a few corrections. Pass ``tol=0`` for the
         paper's experiments.
-    random_state, progress
-        As :class:`QuaternionSOM`.
+    random_state : None, int or numpy.random.Generator, default=None
+        Seeds the map (see :class:`QuaternionSOM`) and, through it, the
+        refits of :meth:`calibrate`.
+    progress : bool or "auto", default=False
+        A progress bar while the map trains (see :class:`QuaternionSOM`).
+
     Attributes
     ----------
     status_ : {"learned", "static"}
@@ -98,6 +115,7 @@ class LearnedConstraint:
         Which of them are ``samples_`` (ascending row indices); None for a
         static model.
     som_ : QuaternionSOM
+        The map (the index of the samples).
     h_ : float
         Median nearest-neighbour angle of the training samples (radians).
     locality_ : float
@@ -105,12 +123,35 @@ class LearnedConstraint:
         (radians): the 95th percentile of the samples' angle to their
         ``k``-th nearest neighbour. A query farther than this from every
         sample is outside.
+    axis_ : ndarray of shape (3,) or None
+        The rest axis, unit length.
+    owners_ : ndarray of uint32 or None
+        Each sample's node of the map.
+    n_features_in_ : int
+        4.
     samples_ : ndarray (n, 4)
         The training orientations (unit, signs aligned to one hemisphere,
         thinned to ``min_spacing``), scalar-last. Static: the recorded
         rotations thinned to ``static_tol / 10``.
     calibration_ : dict or None
         What :meth:`calibrate` measured.
+
+    See Also
+    --------
+    QuaternionSOM : the paper's map, which this trains as its index.
+
+    Examples
+    --------
+    >>> import jointsom as js
+    >>> train = js.sample_cone(2000, 60, rng=0)     # limbs within 60 degrees of +x
+    >>> lc = js.LearnedConstraint(10, 10, random_state=0).fit(train)
+    >>> inside = js.from_limb([0.8, 0.6, 0.0])      # 37 degrees from +x
+    >>> outside = js.from_limb([0.0, 1.0, 0.0])     # 90 degrees from +x
+    >>> lc.is_valid([inside, outside]).tolist()
+    [True, False]
+    >>> fixed = lc.correct(outside)                 # moved onto the learned boundary
+    >>> bool(lc.is_valid(fixed)), round(float(js.ConeConstraint(60).swing_angle(fixed)))
+    (True, 60)
     """
 
     def __init__(self, rows=30, cols=30, layers=1, *, k=16, margin=0.5, reach=4, max_iter=16,
@@ -124,24 +165,6 @@ class LearnedConstraint:
         self.axis = axis
         self.random_state = random_state
         self.progress = progress
-
-    _PARAMS = ("rows", "cols", "layers", "k", "margin", "reach", "max_iter", "mode", "axis", "tol", "min_spacing",
-               "static_tol", "random_state", "progress")
-
-    def get_params(self, deep=True):
-        return {k: getattr(self, k) for k in self._PARAMS}
-
-    def set_params(self, **params):
-        for k, v in params.items():
-            if k not in self._PARAMS:
-                raise InvalidParameterError(f"{k!r} is not a parameter of LearnedConstraint; expected one of {', '.join(self._PARAMS)}.")
-            setattr(self, k, v)
-        return self
-
-    def __repr__(self):
-        axis = None if self.axis is None else tuple(as_axis(self.axis))
-        return (f"LearnedConstraint({self.rows}, {self.cols}, {self.layers}, k={self.k}, margin={self.margin!r}, "
-                f"mode={self.mode!r}, axis={axis})")
 
     def fit(self, q, y=None, *, scalar_first: bool = False):
         """Learn the region from valid orientations ``q`` (scalar-last unless
@@ -196,9 +219,7 @@ class LearnedConstraint:
         self.n_features_in_ = 4
 
     def _fitted(self):
-        inner = getattr(self, "_inner", None)
-        if inner is None:
-            raise NotFittedError("This LearnedConstraint is not fitted yet; call fit(q) first.")
+        inner = self._check_fitted("_inner")
         if self.status_ == "learned" and inner.margin != self.margin:
             inner.set_margin(check_float(self.margin, "margin", 0.0, None))
         return inner
@@ -290,30 +311,150 @@ class LearnedConstraint:
         self._fitted()
         return self
 
+    # -- files -----------------------------------------------------------------------
     def save(self, path) -> None:
         """Write the fitted constraint as versioned JSON (samples, map,
         parameters), atomically; see :func:`jointsom.io.save_model`."""
-        from .io import save_model
-
         save_model(self, path)
 
     def save_with_source(self, path, source: dict) -> None:
         """:meth:`save` with metadata on where the data came from (files,
         joint), read back as ``source_``."""
-        from .io import save_model
-
         save_model(self, path, metadata=source)
         self.source_ = source
 
     @classmethod
     def load(cls, path) -> "LearnedConstraint":
-        from .io import load_model
-
+        """Read a model written by :meth:`save`; every field is checked."""
         model = load_model(path)
         if not isinstance(model, cls):
-            from .errors import ModelFileError
-
             raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a LearnedConstraint.")
+        return model
+
+    def to_dict(self) -> dict:
+        """The fitted constraint as a JSON-able dict: status, parameters,
+        the samples and what was learned from them (the map's own dict,
+        ``h``, each sample's node, which input rows were kept) and the
+        calibration; a static model has no map. The body of its model file,
+        which :func:`jointsom.io.save_model` writes after the file's head;
+        :meth:`from_dict` reads it back exactly."""
+        self._fitted()
+        p = self.get_params()
+        doc = {
+            "status": self.status_,
+            "params": {"k": p["k"], "margin": float(p["margin"]), "reach": p["reach"], "max_iter": p["max_iter"],
+                       "mode": p["mode"], "axis": None if self.axis_ is None else [float(v) for v in self.axis_],
+                       "min_spacing": float(p["min_spacing"]), "static_tol": float(p["static_tol"])},
+            "n_input": int(self.n_input_),
+            "spread": float(self.spread_),
+        }
+        if self.status_ == "static":
+            doc["params"].update(shape=[p["rows"], p["cols"], p["layers"]], tol=float(p["tol"]),
+                                 random_state=p["random_state"] if isinstance(p["random_state"], int) else None)
+        else:
+            doc.update(som=self.som_.to_dict(), h=self.h_, owners=self.owners_.tolist(),
+                       kept=None if self.kept_ is None else self.kept_.tolist())
+        doc.update(samples=self.samples_.tolist(), calibration=self.calibration_)
+        return doc
+
+    @classmethod
+    def from_dict(cls, doc, *, schema_version=MODEL_SCHEMA_VERSION, path="model") -> "LearnedConstraint":
+        """The fitted constraint that :meth:`to_dict` gave ``doc``; every
+        field is checked, and the index is rebuilt from the stored map,
+        samples and owners (its ``h`` must agree with the stored one).
+
+        Parameters
+        ----------
+        doc : dict
+            A learned model's document (other keys, such as a file's head,
+            are ignored).
+        schema_version : int, default=MODEL_SCHEMA_VERSION
+            The document's version: 2 (no ``status``, ``min_spacing``,
+            ``static_tol``, ``n_input``, ``spread``; every sample kept) or 3.
+        path : str or path, default="model"
+            What errors call the document (the file, when read from one).
+
+        Raises
+        ------
+        ModelFileError
+            A missing field, or one of the wrong type, shape or range, or
+            samples, owners or map changed after the document was written.
+        """
+        status = _field(doc, "status", path) if schema_version >= 3 else "learned"
+        if status not in ("learned", "static"):
+            raise ModelFileError(f"{path}: field `status` is {status!r}; expected 'learned' or 'static'.")
+        params = _typed(_field(doc, "params", path), (dict,), "params", path, "an object")
+        if schema_version >= 3:
+            extra = {k: _typed(_field(params, k, path, "params."), (int, float), f"params.{k}", path, "a number (degrees)")
+                     for k in ("min_spacing", "static_tol")}
+            n_input = _typed(_field(doc, "n_input", path), (int,), "n_input", path, "an integer")
+            spread = _typed(_field(doc, "spread", path), (int, float), "spread", path, "a number (radians)")
+        else:  # schema 2 kept every sample and knew no static joints
+            extra, n_input, spread = {"min_spacing": 0.0}, None, None
+        if status == "static":
+            return cls._static_from_dict(doc, path, params, extra, n_input, spread)
+        som = QuaternionSOM.from_dict(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"),
+                                      schema_version=schema_version, path=path, where="som.")
+        kw = {}
+        for k in ("k", "reach", "max_iter"):
+            kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
+        kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
+        kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+        axis = _axis_field(params, path)
+        samples = _samples_field(doc, path)
+        owners = _field(doc, "owners", path)
+        if not isinstance(owners, list) or len(owners) != len(samples) or not all(
+            isinstance(o, int) and not isinstance(o, bool) and 0 <= o < len(som.prototypes_) for o in owners
+        ):
+            raise ModelFileError(f"{path}: field `owners` must list one node index (0 to {len(som.prototypes_) - 1}) "
+                                 f"per sample ({len(samples)}).")
+        h = _typed(_field(doc, "h", path), (int, float), "h", path, "a number")
+        cal = doc.get("calibration")
+        try:
+            model = cls(*som.shape_, **kw, **extra, axis=axis, tol=som.tol, random_state=som.seed_)
+            model.axis_ = None if axis is None else np.asarray(as_axis(axis, "params.axis"))
+            model._build(som, np.ascontiguousarray(samples), np.asarray(owners, dtype=np.uint32))
+            model.n_input_ = len(samples) if n_input is None else n_input
+            model.spread_ = _core.quat_spread(np.ascontiguousarray(samples)) if spread is None else float(spread)
+            model.kept_ = np.arange(len(samples)) if n_input is None else _kept_field(doc, path, len(samples), n_input)
+        except ValueError as exc:
+            raise ModelFileError(f"{path}: {exc}") from None
+        if not math.isclose(model.h_, h, rel_tol=1e-9, abs_tol=1e-15):
+            raise ModelFileError(f"{path}: field `h` is {h!r} but the stored samples give {model.h_!r}; "
+                                 "the samples, owners or map were changed after the file was written.")
+        model.calibration_ = cal if isinstance(cal, dict) else None
+        return model
+
+    @classmethod
+    def _static_from_dict(cls, doc, path, params, extra, n_input, spread):
+        """A static joint's model: its parameters and reference rotations."""
+        kw = {}
+        for k in ("k", "reach", "max_iter"):
+            kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
+        kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
+        kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+        kw["tol"] = _typed(_field(params, "tol", path, "params."), (int, float), "params.tol", path, "a number >= 0")
+        shape = _field(params, "shape", path, "params.")
+        if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(v, int) and not isinstance(v, bool) for v in shape)):
+            raise ModelFileError(f"{path}: field `params.shape` is {shape!r}; expected [rows, cols, layers].")
+        seed = params.get("random_state")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise ModelFileError(f"{path}: field `params.random_state` is {seed!r}; expected an integer or null.")
+        axis = _axis_field(params, path)
+        samples = _samples_field(doc, path)
+        try:
+            model = cls(*shape, **kw, **extra, axis=axis, random_state=seed)
+            model.axis_ = None if axis is None else np.asarray(as_axis(axis, "params.axis"))
+            tol = float(np.radians(model.static_tol))
+            model._set_static(_core.StaticJoint(np.ascontiguousarray(samples), tol))
+        except ValueError as exc:
+            raise ModelFileError(f"{path}: {exc}") from None
+        if len(model.samples_) != len(samples):
+            raise ModelFileError(f"{path}: field `samples` holds rotations within static_tol / 10 of each other; "
+                                 "the file was changed after it was written.")
+        model.n_input_, model.spread_, model.kept_ = n_input, float(spread), None
+        cal = doc.get("calibration")
+        model.calibration_ = cal if isinstance(cal, dict) else None
         return model
 
     def is_valid(self, q, *, scalar_first: bool = False):
@@ -362,3 +503,35 @@ class LearnedConstraint:
         arr, single = as_quats(q, scalar_first=scalar_first)
         d = inner.signed_distance(arr)
         return output_rows(np.degrees(d) if degrees else d, single)
+
+
+# -- fields of a learned model's document ----------------------------------------------
+
+
+def _axis_field(params, path):
+    axis = _field(params, "axis", path, "params.")
+    return None if axis is None else _array(axis, (3,), "params.axis", path, "3 numbers (the rest axis) or null")
+
+
+def _samples_field(doc, path):
+    samples = _array(_field(doc, "samples", path), (None, 4), "samples", path, "an (n, 4) array of unit quaternions")
+    if len(samples) == 0:
+        raise ModelFileError(f"{path}: field `samples` is empty; expected the training orientations.")
+    with np.errstate(over="ignore", invalid="ignore"):  # huge rows: norm inf, reported below
+        norms = np.linalg.norm(samples, axis=1)
+    if not (np.abs(norms - 1) <= UNIT_TOL).all():
+        i = int(np.argmax(np.abs(norms - 1)))
+        raise ModelFileError(f"{path}: field `samples` row {i} has norm {float(norms[i])!r}; expected unit quaternions "
+                             f"(|norm - 1| <= {UNIT_TOL:g}).")
+    return samples
+
+
+def _kept_field(doc, path, n, n_input):
+    kept = doc.get("kept")
+    if kept is None:
+        return None
+    if not (isinstance(kept, list) and len(kept) == n and all(isinstance(k, int) and not isinstance(k, bool) for k in kept)
+            and all(0 <= a < b for a, b in zip(kept, kept[1:])) and (not kept or 0 <= kept[0] and kept[-1] < n_input)):
+        raise ModelFileError(f"{path}: field `kept` must list, ascending, which of the {n_input} input rows are the "
+                             f"{n} samples.")
+    return np.asarray(kept, dtype=np.intp)

@@ -24,6 +24,7 @@ import numpy as np
 
 from . import _core
 from .errors import MotionFileError, RestAxisWarning, UnknownJointError
+from .io import read_quaternions
 
 __all__ = [
     "MotionFileError", "UnknownJointError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic",
@@ -555,8 +556,6 @@ def load_joint(paths, joint: str | None = None, *, format: str | None = None, sc
     DataFileError
         Malformed CSV or NPY tracks.
     """
-    from .io import read_quaternions
-
     if isinstance(paths, (str, Path)):
         paths = [paths]
     paths = [Path(p) for p in paths]

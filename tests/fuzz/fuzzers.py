@@ -15,7 +15,7 @@ of bugs found and fixed) mutated by byte flips, deletions, insertions,
 duplications, truncations and token swaps (numbers for ``nan``, ``1e309``,
 keywords for other keywords, and so on).
 
-Run ``python -m tests.fuzz.run TARGET --seconds N`` for a long session;
+Run ``python -m tests.fuzz.run TARGET --seconds N`` for a long run;
 ``tests/fuzz/test_fuzz_smoke.py`` runs each target briefly in CI.
 """
 

@@ -1,4 +1,4 @@
-"""Fuzzing session: ``python -m tests.fuzz.run TARGET|all --seconds N
+"""Fuzzing run: ``python -m tests.fuzz.run TARGET|all --seconds N
 [--seed S]`` for a long manual run bounded by time, or ``--examples N``
 for a fixed number of inputs per target (what the test suite runs, so
 that what it tests does not depend on the machine's speed). Prints

@@ -1,9 +1,9 @@
-"""A short fuzzing session of every reader, and the saved reproducers.
+"""A short fuzzing run of every reader, and the saved reproducers.
 
 Each target runs on a fixed number of mutated inputs,
 ``JOINTSOM_FUZZ_EXAMPLES`` (default 800, a few seconds per target; CI runs
 more), from ``JOINTSOM_FUZZ_SEED`` (default 0): the same inputs on every
-machine, however fast. Long sessions bounded by time: ``python -m
+machine, however fast. Long runs bounded by time: ``python -m
 tests.fuzz.run all --seconds 600``."""
 
 import os

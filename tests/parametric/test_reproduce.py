@@ -3,7 +3,7 @@
 
 import pytest
 
-from jointsom.experiments import reproduce
+from jointsom.paper.experiments import reproduce
 
 
 @pytest.fixture(scope="module")

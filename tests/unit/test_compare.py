@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 import jointsom as js
-from jointsom import baselines as bl
-from jointsom.compare import METHODS, run_region, sample_region
+from jointsom.paper import baselines as bl
+from jointsom.paper.compare import METHODS, run_region, sample_region
 
 
 @pytest.mark.parametrize("name", ["cone", "kidney", "swingtwist"])
 def test_region_samples_are_valid(name):
-    from jointsom.compare import _region
+    from jointsom.paper.compare import _region
 
     q = sample_region(name, 500, np.random.default_rng(0))
     assert q.shape == (500, 4) and _region(name)[0].is_valid(q).all()
@@ -64,7 +64,7 @@ def test_cli_compare_out_writes_json_and_plot_and_the_report_includes_them(tmp_p
     assert r.returncode == 0, r.stderr
     for name in ("compare-kidney.json", "compare-kidney.png", "compare-kidney.svg"):
         assert (tmp_path / name).stat().st_size > 0, name
-    from jointsom.report import build_report
+    from jointsom.paper.report import build_report
 
     build_report(tmp_path, rows=[])
     md = (tmp_path / "report.md").read_text()

@@ -1,5 +1,5 @@
 """One model queried from 8 threads at once gives the single-thread answers;
-numerical edges from Python (issue 7)."""
+numerical edges from Python."""
 
 from concurrent.futures import ThreadPoolExecutor
 

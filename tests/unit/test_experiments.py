@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import jointsom as js
-from jointsom import experiments as ex
-from jointsom.report import build_report, claims
+from jointsom.paper import experiments as ex
+from jointsom.paper.report import build_report, claims
 
 
 def tiny_grid(experiment, quick):

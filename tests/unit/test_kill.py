@@ -1,5 +1,5 @@
 """Killing a real process while it writes leaves the old file or the
-complete new one, never a torn one (issue 7).
+complete new one, never a torn one.
 
 `fit-motion` and `fit` write models through a temporary file in the same
 folder that is flushed, fsynced and renamed over the target. The test polls
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import jointsom as js
-from jointsom.experiments import RESULT_FIELDS
+from jointsom.paper.experiments import RESULT_FIELDS
 from jointsom.io import CsvLog
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGKILL")

@@ -81,7 +81,7 @@ def test_errors():
         js.LearnedConstraint(mode="best").fit(js.sample_cone(50, 90, rng=0))
 
 
-# -- issue 5: any rest axis, margin after fit, calibration, model files ------------------
+# -- any rest axis, margin after fit, calibration, model files ------------------
 
 
 def test_any_rest_axis_matches_the_true_cone_about_it():

@@ -349,7 +349,7 @@ def test_properties_hold_on_a_dense_sweep():
 # -- pinned failures of "no farther than the nearest sample" ---------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason="learned.rs correct(): far queries end on a boundary point farther than "
+@pytest.mark.xfail(strict=True, reason="learned/correct.rs correct(): far queries end on a boundary point farther than "
                    "their nearest training sample (up to ~1.4 h_ farther on this map)")
 def test_far_queries_are_corrected_no_farther_than_their_nearest_sample():
     lc = js.LearnedConstraint(10, 10, random_state=1).fit(js.sample_cone(601, 60, rng=3))
@@ -359,7 +359,7 @@ def test_far_queries_are_corrected_no_farther_than_their_nearest_sample():
     assert (moved <= near + OVERSHOOT * lc.h_).all()
 
 
-@pytest.mark.xfail(strict=True, reason="learned.rs correct(): at margin 0, ~3% of invalid 3-D queries within 8 h_ "
+@pytest.mark.xfail(strict=True, reason="learned/correct.rs correct(): at margin 0, ~3% of invalid 3-D queries within 8 h_ "
                    "of the data land deeper than their nearest sample (the docstring's known limit says rarely)")
 def test_margin_zero_corrections_land_deeper_than_the_nearest_sample_only_rarely():
     # correct()'s docstring: "rarely (0 to 4 of about 2000 invalid cone

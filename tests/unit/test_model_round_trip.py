@@ -4,7 +4,7 @@ its file with the same parameters, the same fitted state and the same
 answers, bit for bit; and saving the loaded model writes the same bytes.
 
 The tables below give one non-default value per parameter; a parameter
-added to a model's ``_PARAMS`` without an entry here fails
+added to a model's ``__init__`` without an entry here fails
 ``test_the_tables_give_every_parameter_a_non_default_value``.
 """
 
@@ -80,8 +80,8 @@ def _same_value(a, b, what):
 def test_the_tables_give_every_parameter_a_non_default_value(kind):
     cls, values = _KINDS[kind]
     defaults = _defaults(cls)
-    assert set(cls._PARAMS) == set(defaults), "get_params and __init__ disagree on the parameters"
-    assert set(values) == set(cls._PARAMS), f"no non-default value for {set(cls._PARAMS) ^ set(values)}"
+    assert set(cls().get_params()) == set(defaults), "get_params and __init__ disagree on the parameters"
+    assert set(values) == set(defaults), f"no non-default value for {set(defaults) ^ set(values)}"
     same = [k for k in values if not _differs(values[k], defaults[k])]
     assert not same, f"these table values are the defaults: {same}"
     # ...and each value reaches the estimator.

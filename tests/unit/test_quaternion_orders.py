@@ -26,7 +26,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jointsom as js
-from jointsom import baselines, constraint, io, learned, metrics, motion, quat, sampling, som
+from jointsom import constraint, io, learned, metrics, motion, quat, sampling, som
+from jointsom.paper import baselines
 from jointsom.motion import load_joint
 
 TO_FIRST = [3, 0, 1, 2]  # (x, y, z, w) -> (w, x, y, z)

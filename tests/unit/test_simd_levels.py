@@ -1,13 +1,15 @@
 """Every instruction-set level of the Rust kernels gives the same answers.
 
-The core picks AVX-512, AVX2 or portable code when the process starts
-(``JOINTSOM_SIMD`` = ``portable`` / ``avx2`` / ``avx512`` and
-``JOINTSOM_KERNEL`` = ``scalar`` / ``avx2-f32`` / ... choose a lower one, read
-once per process), so each level runs in its own interpreter and the outputs
-of training, winner search, paper-mode correction and the learned constraint
-(2-D and 3-D lattices) are compared bit for bit. A level the CPU lacks falls
-back to the best one it has: each run reports the level it used, and every
-level and kernel of this CPU (``jointsom._core.simd_info()``) is compared.
+The core picks AVX-512, AVX2 or portable code for everything when the
+process starts (``JOINTSOM_SIMD`` = ``portable`` / ``avx2`` / ``avx512``
+chooses a lower level, read once per process), so each level runs in its own
+interpreter and the outputs of training, winner search, paper-mode correction
+and the learned constraint (2-D and 3-D lattices) are compared bit for bit. A
+level the CPU lacks falls back to the best one it has: each run reports the
+level and the winner-search kernel it used, and every level of this CPU
+(``jointsom._core.simd_info()``) is compared. (The f64 kernels of a level,
+which training can run instead of its f32 screen, are compared with it in the
+Rust tests.)
 """
 import os
 import subprocess
@@ -37,46 +39,43 @@ print(info["level"], info["kernel"], h.hexdigest())
 """
 
 
-def digest(simd, kernel):
+def digest(simd):
     env = dict(os.environ)
     env.pop("JOINTSOM_SIMD", None)
-    env.pop("JOINTSOM_KERNEL", None)
     if simd:
         env["JOINTSOM_SIMD"] = simd
-    if kernel:
-        env["JOINTSOM_KERNEL"] = kernel
     r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
-    level, used, hexdigest = r.stdout.split()
+    level, kernel, hexdigest = r.stdout.split()
     # The run used what was asked for (a silent fallback would compare the
-    # best level with itself).
-    assert (simd is None or level == simd) and (kernel is None or used == kernel), (simd, kernel, level, used)
+    # best level with itself), training included: the level's default
+    # kernel, its f32 screen (none at the portable level).
+    if simd is not None:
+        assert level == simd, (simd, level)
+        assert kernel == ("scalar" if simd == "portable" else f"{simd}-f32"), (simd, kernel)
     return hexdigest
 
 
-def pairs():
-    """Every query level with every winner-search kernel of its instruction
-    set that this CPU has (portable queries with scalar training, ...)."""
-    info = js._core.simd_info()
-    family = {"portable": ("scalar",), "avx2": ("avx2", "avx2-f32"), "avx512": ("avx512", "avx512-f32")}
-    out = [(lvl, k) for lvl in info["levels"] for k in family[lvl] if k in info["kernels"]]
-    assert ("portable", "scalar") in out
+def levels():
+    """Every level this CPU has, portable included."""
+    out = js._core.simd_info()["levels"]
+    assert "portable" in out
     return out
 
 
 def test_every_level_gives_the_same_bits():
-    best = digest(None, None)
+    best = digest(None)
     assert len(best) == 64
-    for simd, kernel in pairs():
-        assert digest(simd, kernel) == best, (simd, kernel)
+    for simd in levels():
+        assert digest(simd) == best, simd
 
 
 def test_the_cpu_levels_are_all_compared():
     """On an x86-64 CPU with AVX2 (every CI machine), the AVX2 code is among
     the levels compared; with AVX-512F, the AVX-512 code too."""
     flags = open("/proc/cpuinfo").read().split() if os.path.exists("/proc/cpuinfo") else []
-    levels = {lvl for lvl, _ in pairs()}
+    compared = set(levels())
     if "avx2" in flags and "fma" in flags:
-        assert "avx2" in levels
+        assert "avx2" in compared
     if "avx512f" in flags:
-        assert "avx512" in levels
+        assert "avx512" in compared

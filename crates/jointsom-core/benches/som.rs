@@ -1,4 +1,5 @@
-//! Criterion benches of the core kernels on the paper's headline setting:
+//! Criterion benches of training, winner search and the constraints on the paper's headline setting.
+//!
 //! 5000 cone quaternions (90 degrees about +x), a 30 x 30 map.
 
 use criterion::{criterion_group, criterion_main, Criterion};

@@ -1,7 +1,9 @@
-//! Times the learned constraint on the benchmark's set-up (30 x 30 map,
-//! 5000 cone samples of 90 degrees, limb directions over the whole sphere):
-//! `cargo run --release --example learned_probe`. Prints a checksum of the
-//! answers so that speed changes can be checked not to change them.
+//! Times the learned constraint's queries and prints a checksum of their answers.
+//!
+//! The set-up is the benchmark's (30 x 30 map, 5000 cone samples of 90
+//! degrees, limb directions over the whole sphere): `cargo run --release
+//! --example learned_probe -- [REPEATS]`. The checksum shows that a speed
+//! change did not change the answers.
 //! `-- REPEATS valid|invalid|correct` times one kind of query alone (for
 //! profiling); `JOINTSOM_PROBE_DATA=train.bin,queries.bin` reads raw
 //! little-endian f64 `(x, y, z, w)` rows instead of the built-in spiral and

@@ -1,5 +1,8 @@
-//! Times the strict winner search alone on a map mid-way through the
-//! radius-4 phase: `cargo run --release --example search_probe`.
+//! Times the strict winner search against the dot-product screen on partly trained maps.
+//!
+//! Maps after 5, 35 and 60 epochs of the paper's schedule on the spiral
+//! data (35: mid-way through the radius-4 phase), with counts of the near
+//! ties the screens meet: `cargo run --release --example search_probe`.
 use jointsom_core::som::{train, Lattice, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use std::time::Instant;

@@ -1,8 +1,10 @@
-//! Times the tile index against the screened search: `cargo run --release
-//! --example tiles_probe -- [SIDE [LAYERS [EPOCHS]]]` (default a 30 x 30 map
-//! trained to convergence on the paper's spiral data).
-use jointsom_core::index::TileIndex;
-use jointsom_core::kernels::Weights;
+//! Times the tile index against the screened winner search.
+//!
+//! `cargo run --release --example tiles_probe -- [SIDE [LAYERS [EPOCHS]]]`
+//! (default a 30 x 30 map trained to convergence on the paper's spiral
+//! data).
+use jointsom_core::som::tiles::TileIndex;
+use jointsom_core::som::winner::Weights;
 use jointsom_core::som::{train, SignMode, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use std::time::Instant;

@@ -1,6 +1,7 @@
-//! Times training on the paper's data: `cargo run --release --example
-//! train_speed -- SIDE EPOCHS [REPEATS]` prints nanoseconds per pattern
-//! presentation (the median of REPEATS fits, default 1).
+//! Times training on the paper's data, in nanoseconds per pattern presentation.
+//!
+//! `cargo run --release --example train_speed -- SIDE EPOCHS [REPEATS]`
+//! prints the median of REPEATS fits (default 1).
 //! `JOINTSOM_PROBE_DATA=train.bin` reads raw little-endian f64 `(x, y, z,
 //! w)` rows instead of the built-in spiral (for example the Python
 //! benchmark's `sample_cone(5000, 90, rng=0)`, written with `tofile`).

@@ -7,10 +7,9 @@ use rayon::prelude::*;
 
 const MIN_CHUNK: usize = 2048;
 
-/// Rows per task in [`scan`]: a row costs about a nanosecond, and waking
-/// a sleeping pool thread costs 50-200 us on a shared VM (measured here:
-/// a 5,000-row parallel scan took 24 us back to back but 216 us after
-/// 15 ms idle), so only big inputs are split.
+/// Rows per task in [`scan`]: a row costs about a nanosecond, far less
+/// than waking a sleeping pool thread, so only big inputs are split (the
+/// measurements: `docs/design/performance.md`, "Calls from Python").
 const SCAN_MIN_CHUNK: usize = 1 << 16;
 
 /// Applies `f` to every element of `a`, in parallel, keeping order.
@@ -39,9 +38,8 @@ const COHERENT_BITS: u32 = 24;
 
 /// The most rows [`map_coherent`] orders together (8 MB of quaternions).
 /// The denser a block, the nearer its neighbouring rows and the more of
-/// the model they share: on the benchmark's 200,000 queries, ordering all
-/// of them at once answered `correct` 15% faster than in blocks of 25,000
-/// and 50,000.
+/// the model they share, so blocks are as large as the memory bound allows
+/// (`docs/design/performance.md`, "Batches in Morton order").
 const COHERENT_BLOCK: usize = 1 << 18;
 
 /// `v`'s low 10 bits moved to every third bit (bits 0, 3, ..., 27).
@@ -72,7 +70,7 @@ pub fn morton_key(q: &Quat) -> u32 {
 /// stay in cache. Each row's result still depends on its row alone, so
 /// the output is exactly [`map`]'s (for any thread count).
 ///
-/// The rows are ordered within blocks of up to [`COHERENT_BLOCK`] rows,
+/// The rows are ordered within blocks of up to `COHERENT_BLOCK` rows,
 /// one after another, each gathered in order, mapped in parallel and put
 /// back in place. Rows that are already in order (`already_coherent`:
 /// consecutive rows mostly close, as a recording's frames are) are mapped
@@ -103,8 +101,7 @@ fn map_with<T: Sync, S: Default, U: Send>(a: &[T], f: &(impl Fn(&mut S, &T) -> U
 }
 
 /// Whether the rows are already in a cache-friendly order (a recording's
-/// frames, say), so that sorting them would only cost time (10-30 ns a
-/// row): at least half of the consecutive pairs in 64 runs of 64 rows,
+/// frames, say), so that sorting them would only cost time: at least half of the consecutive pairs in 64 runs of 64 rows,
 /// spread over the batch, lie in the same cell of 16^3 (the top 12 bits
 /// of [`morton_key`]).
 fn already_coherent(q: &[Quat]) -> bool {
@@ -194,8 +191,11 @@ pub fn swing_twist(q: &[Quat], axis: Vec3) -> (Vec<Quat>, Vec<Quat>) {
 /// that a caller re-checking with its own rounding never misses one).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Scan {
+    /// The first row with a NaN or infinite component.
     pub first_non_finite: Option<usize>,
+    /// The first row whose four components are all zero.
     pub first_zero: Option<usize>,
+    /// How many rows may be non-unit (counted generously, see above).
     pub maybe_non_unit: usize,
 }
 
@@ -208,7 +208,7 @@ impl Scan {
 
 /// Checks every row in one pass (the input validation of the Python
 /// layer, so that clean batches are not copied or re-read); parallel only
-/// above [`SCAN_MIN_CHUNK`] rows.
+/// above `SCAN_MIN_CHUNK` rows.
 pub fn scan(q: &[Quat], unit_tol: f64) -> Scan {
     let tol = unit_tol * (1.0 - 1e-9);
     let min_opt = |a: Option<usize>, b: Option<usize>| match (a, b) {

@@ -1,9 +1,18 @@
-//! Exact (analytic) joint constraints, the ideals learned models are
-//! measured against.
+//! The constraint interface, and Lee's cone.
+//!
+//! Every joint constraint of the crate answers the same questions: is an
+//! orientation valid, and which valid orientation is nearest
+//! ([`Constraint`]); most also give the signed rotation-angle distance to
+//! their boundary ([`SignedDistance`]). Each has both as inherent methods
+//! too, so a caller that knows the type needs no import. The exact
+//! (analytic) constraints, the ideals learned models are measured against,
+//! are [`ConeConstraint`] here and the swing regions and swing-twist
+//! constraint of [`crate::region`]; [`crate::fixed::StaticConstraint`]
+//! holds a joint that does not move, and
+//! [`crate::learned::LearnedConstraint`] a region learned from samples.
 
 use crate::error::{invalid, Result};
 use crate::quat::{Quat, Vec3};
-use rayon::prelude::*;
 
 /// Slack, in radians, allowed on the boundary: an orientation whose swing
 /// exceeds the range by no more than this is valid. It makes the output of
@@ -11,9 +20,69 @@ use rayon::prelude::*;
 /// rounding, and is far below any joint-angle accuracy that matters.
 pub const BOUNDARY_TOL: f64 = 1e-12;
 
+/// A joint constraint: which unit quaternions (orientations, scalar-last
+/// `(x, y, z, w)`) are valid, and the nearest valid one.
+///
+/// The batch methods answer row by row, as the single ones do, bit for
+/// bit, whatever the thread count; their defaults map the rows in
+/// parallel ([`crate::batch::map`]).
+///
+/// # Examples
+/// ```
+/// use jointsom_core::constraint::{ConeConstraint, Constraint};
+/// use jointsom_core::quat::{Quat, Vec3};
+/// fn clamp_all(c: &impl Constraint, qs: &[Quat]) -> Vec<Quat> {
+///     c.correct_all(qs)
+/// }
+/// let cone = ConeConstraint::new(Vec3::X, 1.0).unwrap();
+/// let qs = [Quat::IDENTITY, Quat::from_axis_angle(Vec3::Z, 2.0)];
+/// let fixed = clamp_all(&cone, &qs);
+/// assert_eq!(fixed[0], qs[0]);
+/// assert!(cone.is_valid_all(&fixed).iter().all(|&v| v));
+/// ```
+pub trait Constraint: Sync {
+    /// Whether `q` (unit length) is valid.
+    fn is_valid(&self, q: Quat) -> bool;
+
+    /// The nearest valid orientation to `q` (unit length): `q` itself, bit
+    /// for bit, when it is valid.
+    fn correct(&self, q: Quat) -> Quat;
+
+    /// [`Constraint::is_valid`] of every row.
+    fn is_valid_all(&self, qs: &[Quat]) -> Vec<bool> {
+        crate::batch::map(qs, |q| self.is_valid(*q))
+    }
+
+    /// [`Constraint::correct`] of every row.
+    fn correct_all(&self, qs: &[Quat]) -> Vec<Quat> {
+        crate::batch::map(qs, |q| self.correct(*q))
+    }
+}
+
+/// A [`Constraint`] with a signed rotation-angle distance to its boundary
+/// (radians): negative inside, positive outside. (Not every constraint has
+/// one: [`crate::region::SwingTwist`], whose nearest valid orientation is
+/// found numerically, does not.)
+pub trait SignedDistance: Constraint {
+    /// The signed distance of `q` (unit length) to the boundary, radians.
+    fn signed_distance(&self, q: Quat) -> f64;
+
+    /// [`SignedDistance::signed_distance`] of every row.
+    fn signed_distance_all(&self, qs: &[Quat]) -> Vec<f64> {
+        crate::batch::map(qs, |q| self.signed_distance(*q))
+    }
+}
+
 /// Lee's conic constraint: the limb (the rest `axis` rotated by `q`) may be
 /// at most `max_angle` radians from the rest axis. Twist about the limb is
 /// free.
+///
+/// Its valid set is that of [`crate::region::SwingConstraint`] with a
+/// [`crate::region::Cap`] centred on the axis, bit for bit, and so is its
+/// signed distance; its correction (Lee's clamp of the swing angle about
+/// the same swing axis, keeping the twist) agrees with that one's shortest
+/// arc to within about 1e-13 radians but not in every last bit, so the
+/// cone keeps its own.
 ///
 /// # Examples
 /// ```
@@ -45,10 +114,12 @@ impl ConeConstraint {
         Ok(ConeConstraint { axis, max_angle })
     }
 
+    /// The rest axis of the limb (unit).
     pub fn axis(&self) -> Vec3 {
         self.axis
     }
 
+    /// The half-angle of the cone, radians.
     pub fn max_angle(&self) -> f64 {
         self.max_angle
     }
@@ -93,14 +164,30 @@ impl ConeConstraint {
         clamped * twist
     }
 
-    /// [`Self::is_valid`] over many quaternions, in parallel.
-    pub fn is_valid_all(&self, qs: &[Quat]) -> Vec<bool> {
-        qs.par_iter().with_min_len(1024).map(|&q| self.is_valid(q)).collect()
+    /// The signed angle from the limb to the cone's boundary, radians
+    /// (`swing_angle(q) - max_angle`: negative inside).
+    ///
+    /// # Preconditions
+    /// `q` has unit length.
+    #[inline]
+    pub fn signed_distance(&self, q: Quat) -> f64 {
+        self.swing_angle(q) - self.max_angle
+    }
+}
+
+impl Constraint for ConeConstraint {
+    fn is_valid(&self, q: Quat) -> bool {
+        ConeConstraint::is_valid(self, q)
     }
 
-    /// [`Self::correct`] over many quaternions, in parallel.
-    pub fn correct_all(&self, qs: &[Quat]) -> Vec<Quat> {
-        qs.par_iter().with_min_len(1024).map(|&q| self.correct(q)).collect()
+    fn correct(&self, q: Quat) -> Quat {
+        ConeConstraint::correct(self, q)
+    }
+}
+
+impl SignedDistance for ConeConstraint {
+    fn signed_distance(&self, q: Quat) -> f64 {
+        ConeConstraint::signed_distance(self, q)
     }
 }
 
@@ -144,5 +231,134 @@ mod tests {
         let c = cone.correct(q);
         assert!((cone.swing_angle(c) - 1.2).abs() < 1e-12);
         assert!(cone.is_valid(c));
+    }
+
+    /// Seeded unit quaternions, uniform on the 3-sphere (normalised
+    /// 4-vectors of a 64-bit LCG's uniforms, rejected outside the ball).
+    fn random_quats(n: usize, seed: u64) -> Vec<Quat> {
+        let mut s = seed;
+        let mut u = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let q = Quat::from_xyzw(u(), u(), u(), u());
+            if q.norm_squared() <= 1.0 {
+                if let Ok(q) = q.try_normalize() {
+                    out.push(q);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_cone_is_the_centred_cap_in_validity_and_signed_distance() {
+        use crate::region::{Cap, SwingConstraint};
+        // By hand: the limb of a turn by `a` about z, from the rest axis x,
+        // is `a` from x, so the signed distance to a cone of 1 rad is a - 1.
+        let cone = ConeConstraint::new(Vec3::X, 1.0).unwrap();
+        for a in [0.0, 0.3, 1.0, 2.0, 3.0] {
+            let q = Quat::from_axis_angle(Vec3::Z, a);
+            assert!((cone.signed_distance(q) - (a - 1.0)).abs() < 1e-15, "{a}");
+        }
+        // Against the swing region with a cap centred on the axis, on random
+        // cones and orientations: the same valid set and signed distance bit
+        // for bit; corrections (Lee's clamp against the shortest arc) to
+        // rounding, both valid.
+        let axes = random_quats(40, 11);
+        let qs = random_quats(500, 12);
+        for (i, a) in axes.iter().enumerate() {
+            let axis = a.vector();
+            let max = std::f64::consts::PI * (i as f64 + 0.5) / axes.len() as f64;
+            let cone = ConeConstraint::new(axis, max).unwrap();
+            let cap = SwingConstraint::new(axis, Cap::new(axis, max).unwrap()).unwrap();
+            for &q in &qs {
+                assert_eq!(cone.is_valid(q), cap.is_valid(q), "cone {i}, q {q:?}");
+                assert_eq!(cone.signed_distance(q).to_bits(), cap.signed_distance(q).to_bits(), "cone {i}, q {q:?}");
+                let (c, d) = (cone.correct(q), cap.correct(q));
+                assert!(c.angle_to(d) < 1e-12 && cone.is_valid(c) && cap.is_valid(d), "cone {i}, q {q:?}");
+            }
+        }
+    }
+
+    /// Every batch row as the single query gives it, bit for bit, through
+    /// the trait and the type's own methods; the signed distance negative
+    /// only on valid rows, positive beyond the boundary tolerance only on
+    /// invalid ones (when `exact`).
+    fn check_rows<C: SignedDistance + ?Sized>(c: &C, qs: &[Quat], exact: bool, what: &str) {
+        let valid = c.is_valid_all(qs);
+        let fixed = c.correct_all(qs);
+        let dist = c.signed_distance_all(qs);
+        assert_eq!(valid.len(), qs.len(), "{what}");
+        for (i, &q) in qs.iter().enumerate() {
+            assert_eq!(valid[i], c.is_valid(q), "{what}: row {i}");
+            assert_eq!(fixed[i].to_array().map(f64::to_bits), c.correct(q).to_array().map(f64::to_bits), "{what}: row {i}");
+            assert_eq!(dist[i].to_bits(), c.signed_distance(q).to_bits(), "{what}: row {i}");
+            if valid[i] {
+                assert_eq!(fixed[i].to_array(), q.to_array(), "{what}: valid row {i} moved");
+            }
+            if exact && dist[i] < 0.0 {
+                assert!(valid[i], "{what}: row {i} inside but invalid");
+            }
+            if exact && dist[i] > 1e-9 {
+                assert!(!valid[i], "{what}: row {i} outside but valid");
+            }
+        }
+        assert!(valid.iter().any(|&v| v) && valid.iter().any(|&v| !v), "{what}: the rows test both answers");
+    }
+
+    #[test]
+    fn every_constraint_answers_its_batches_row_by_row() {
+        use crate::fixed::StaticConstraint;
+        use crate::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
+        // More rows than one parallel chunk, so that several tasks answer.
+        let qs = random_quats(5000, 3);
+        let cone = ConeConstraint::new(Vec3::X, 1.2).unwrap();
+        check_rows(&cone, &qs, true, "cone");
+        // The trait's answers are the inherent methods'.
+        for &q in &qs[..200] {
+            assert_eq!(Constraint::is_valid(&cone, q), cone.is_valid(q));
+            assert_eq!(Constraint::correct(&cone, q).to_array(), cone.correct(q).to_array());
+            assert_eq!(SignedDistance::signed_distance(&cone, q).to_bits(), cone.signed_distance(q).to_bits());
+        }
+        check_rows(&SwingConstraint::new(Vec3::X, Cap::new(Vec3::new(1.0, 0.3, 0.0), 1.0).unwrap()).unwrap(), &qs, true, "cap");
+        let ellipse = EllipticCap::new(Vec3::X, Vec3::Y, 1.3, 0.6).unwrap();
+        check_rows(&SwingConstraint::new(Vec3::X, ellipse).unwrap(), &qs, true, "elliptic cap");
+        let kidney = CapMinusCap::new(Cap::new(Vec3::X, 1.4).unwrap(), Cap::new(Vec3::new(0.3, 1.0, 0.0), 0.6).unwrap()).unwrap();
+        check_rows(&SwingConstraint::new(Vec3::X, kidney).unwrap(), &qs, true, "kidney");
+        let near = |q: &Quat| Quat::from_xyzw(0.05 * q.x, 0.05 * q.y, 0.05 * q.z, 1.0).try_normalize().unwrap();
+        let recorded: Vec<Quat> = qs[..300].iter().map(near).collect();
+        let fixed = StaticConstraint::new(&recorded, 0.05).unwrap();
+        let mut mixed: Vec<Quat> = qs[300..2800].iter().map(near).collect();
+        mixed.extend_from_slice(&qs[2800..]);
+        check_rows(&fixed, &mixed, true, "static");
+        // SwingTwist has no signed distance: its batches alone (a slower
+        // correction, so fewer rows, still several tasks' worth).
+        let st = SwingTwist::new(Vec3::X, 1.0, -0.5, 0.8).unwrap();
+        let few = &qs[..2100];
+        let (valid, out) = (st.is_valid_all(few), st.correct_all(few));
+        for (i, &q) in few.iter().enumerate() {
+            assert_eq!(valid[i], st.is_valid(q), "swing-twist row {i}");
+            assert_eq!(out[i].to_array().map(f64::to_bits), st.correct(q).to_array().map(f64::to_bits), "swing-twist row {i}");
+        }
+        assert!(valid.iter().any(|&v| v) && valid.iter().any(|&v| !v));
+    }
+
+    #[test]
+    fn the_learned_constraint_answers_its_batches_row_by_row() {
+        use crate::learned::{LearnedConstraint, LearnedParams};
+        use crate::som::{train, Lattice, SignMode, SomParams};
+        let data = crate::synthetic::spiral_cap(800, 1.2);
+        let params = SomParams { lattice: Lattice::grid(8, 8), ..SomParams::default() };
+        let (som, _) = train(&params, &data, 1, &mut |_| true).unwrap();
+        let owners: Vec<u32> = data.iter().map(|&q| som.winner(q, SignMode::Nearest).index).collect();
+        let c = LearnedConstraint::new(som, data.clone(), &owners, LearnedParams::default()).unwrap();
+        // Limb directions over the sphere (about half inside the cap) and
+        // the samples themselves.
+        let mut qs: Vec<Quat> = random_quats(2500, 5).iter().map(|q| Quat::shortest_arc(Vec3::X, q.rotate(Vec3::X))).collect();
+        qs.extend_from_slice(&data);
+        check_rows(&c, &qs, false, "learned");
     }
 }

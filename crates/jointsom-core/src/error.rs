@@ -10,23 +10,50 @@ use thiserror::Error;
 pub enum Error {
     /// A quaternion (or vector) whose norm is zero: it has no direction.
     #[error("{what} {index} has zero norm; expected a non-zero {what} (a rotation needs one); remove or replace that row")]
-    ZeroNorm { what: &'static str, index: usize },
+    ZeroNorm {
+        /// What the row holds (`quaternion`, `vector`, ...).
+        what: &'static str,
+        /// The row.
+        index: usize,
+    },
 
     /// A quaternion (or vector) with a NaN or infinite component.
     #[error("{what} {index} has a non-finite component (NaN or infinity); expected finite numbers; remove or replace that row")]
-    NonFinite { what: &'static str, index: usize },
+    NonFinite {
+        /// What the row holds.
+        what: &'static str,
+        /// The row.
+        index: usize,
+    },
 
     /// An input that must hold at least one row was empty.
     #[error("{what} is empty; expected at least one row")]
-    Empty { what: &'static str },
+    Empty {
+        /// What was empty.
+        what: &'static str,
+    },
 
     /// Two inputs that must have the same number of rows do not.
     #[error("{what}: expected equal lengths, got {left} and {right}")]
-    LengthMismatch { what: &'static str, left: usize, right: usize },
+    LengthMismatch {
+        /// The two inputs compared.
+        what: &'static str,
+        /// The first one's length.
+        left: usize,
+        /// The second one's length.
+        right: usize,
+    },
 
     /// A parameter outside its allowed range.
     #[error("invalid parameter `{name}`: expected {expected}, got {got}")]
-    InvalidParameter { name: &'static str, expected: String, got: String },
+    InvalidParameter {
+        /// The parameter.
+        name: &'static str,
+        /// What it may be.
+        expected: String,
+        /// What it was.
+        got: String,
+    },
 
     /// Training was stopped by its progress callback.
     #[error("training was cancelled by the caller")]

@@ -14,7 +14,7 @@
 
 use std::collections::HashMap;
 
-use crate::constraint::BOUNDARY_TOL;
+use crate::constraint::{Constraint, SignedDistance, BOUNDARY_TOL};
 use crate::error::{invalid, Error, Result};
 use crate::quat::Quat;
 
@@ -190,6 +190,22 @@ impl StaticConstraint {
         let (a, b) = (((half - step).sin()) / half.sin(), step.sin() / half.sin());
         let out = Quat::from_xyzw(a * r.x + b * q.x, a * r.y + b * q.y, a * r.z + b * q.z, a * r.w + b * q.w);
         out.try_normalize().unwrap_or(r)
+    }
+}
+
+impl Constraint for StaticConstraint {
+    fn is_valid(&self, q: Quat) -> bool {
+        StaticConstraint::is_valid(self, q)
+    }
+
+    fn correct(&self, q: Quat) -> Quat {
+        StaticConstraint::correct(self, q)
+    }
+}
+
+impl SignedDistance for StaticConstraint {
+    fn signed_distance(&self, q: Quat) -> f64 {
+        StaticConstraint::signed_distance(self, q)
     }
 }
 

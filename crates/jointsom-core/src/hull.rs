@@ -9,7 +9,7 @@
 //! a corral of affinely independent points and moves by affine solves, is
 //! kept as the reference the tests check GJK against (and the same
 //! optimality test ends both). Both end with the exact answer up to
-//! rounding; GJK in about half the time on 16 points.
+//! rounding; GJK faster on the learned constraint's small hulls.
 
 use crate::quat::Vec3;
 
@@ -59,7 +59,7 @@ pub fn within_corral(points: &[Vec3], r: f64) -> Option<([usize; CORRAL], usize)
     gjk_core(points, |xx, support| xx.sqrt() <= r || support > r * xx.sqrt()).and_then(|(x, c, _, m)| (x.norm() <= r).then_some((c, m)))
 }
 
-/// Wolfe's algorithm as first written (the reference the faster [`gjk`]
+/// Wolfe's algorithm as first written (the reference the faster `gjk`
 /// is checked against).
 pub fn min_norm_wolfe(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], usize)> {
     wolfe(points).map(|(x, c, _, m)| (x, c, m))
@@ -215,8 +215,8 @@ fn most_opposed(points: &[Vec3], d: Vec3) -> usize {
 /// larger squared norm of the two (the optimality test of [`wolfe`]), the
 /// origin is inside a tetrahedron of the points, or the distance stops
 /// falling (rounding). Starts from the first point. On the learned
-/// constraint's hulls it takes about 100 ns against Wolfe's 230 (16
-/// points; answers within 1e-15 of Wolfe's).
+/// constraint's 16-point hulls it is faster than Wolfe's algorithm, with
+/// answers within 1e-15 of it (`docs/design/performance.md`).
 fn gjk(points: &[Vec3]) -> Option<(Vec3, [usize; CORRAL], [f64; CORRAL], usize)> {
     gjk_core(points, |_, _| false)
 }

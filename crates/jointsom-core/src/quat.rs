@@ -20,15 +20,20 @@ use std::ops::{Add, Mul, Neg, Sub};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Vec3 {
+    /// The x component.
     pub x: f64,
+    /// The y component.
     pub y: f64,
+    /// The z component.
     pub z: f64,
 }
 
 impl Vec3 {
     /// The unit vector along +x, the paper's rest axis of the limb.
     pub const X: Vec3 = Vec3 { x: 1.0, y: 0.0, z: 0.0 };
+    /// The unit vector along +y.
     pub const Y: Vec3 = Vec3 { x: 0.0, y: 1.0, z: 0.0 };
+    /// The unit vector along +z.
     pub const Z: Vec3 = Vec3 { x: 0.0, y: 0.0, z: 1.0 };
 
     /// Builds a vector from its components in `(x, y, z)` order.
@@ -37,31 +42,37 @@ impl Vec3 {
         Vec3 { x, y, z }
     }
 
+    /// The dot product.
     #[inline]
     pub fn dot(self, o: Vec3) -> f64 {
         self.x * o.x + self.y * o.y + self.z * o.z
     }
 
+    /// The cross product `self x o` (right-handed).
     #[inline]
     pub fn cross(self, o: Vec3) -> Vec3 {
         Vec3::new(self.y * o.z - self.z * o.y, self.z * o.x - self.x * o.z, self.x * o.y - self.y * o.x)
     }
 
+    /// The squared Euclidean norm.
     #[inline]
     pub fn norm_squared(self) -> f64 {
         self.dot(self)
     }
 
+    /// The Euclidean norm.
     #[inline]
     pub fn norm(self) -> f64 {
         self.norm_squared().sqrt()
     }
 
+    /// Every component times `s`.
     #[inline]
     pub fn scale(self, s: f64) -> Vec3 {
         Vec3::new(self.x * s, self.y * s, self.z * s)
     }
 
+    /// Whether every component is finite.
     #[inline]
     pub fn is_finite(self) -> bool {
         self.x.is_finite() && self.y.is_finite() && self.z.is_finite()
@@ -157,9 +168,13 @@ impl Neg for Vec3 {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct Quat {
+    /// The x component of the vector part.
     pub x: f64,
+    /// The y component of the vector part.
     pub y: f64,
+    /// The z component of the vector part.
     pub z: f64,
+    /// The scalar part.
     pub w: f64,
 }
 
@@ -213,21 +228,25 @@ impl Quat {
         self.x * o.x + self.y * o.y + self.z * o.z + self.w * o.w
     }
 
+    /// The squared Euclidean norm.
     #[inline]
     pub fn norm_squared(self) -> f64 {
         self.dot(self)
     }
 
+    /// The Euclidean norm.
     #[inline]
     pub fn norm(self) -> f64 {
         self.norm_squared().sqrt()
     }
 
+    /// Every component times `s`.
     #[inline]
     pub fn scale(self, s: f64) -> Quat {
         Quat::from_xyzw(self.x * s, self.y * s, self.z * s, self.w * s)
     }
 
+    /// Whether every component is finite.
     #[inline]
     pub fn is_finite(self) -> bool {
         self.x.is_finite() && self.y.is_finite() && self.z.is_finite() && self.w.is_finite()

@@ -18,6 +18,7 @@
 //! * [`CapMinusCap`]: a cap with a smaller offset cap removed (a kidney,
 //!   non-convex).
 
+use crate::constraint::{Constraint, SignedDistance};
 use crate::error::{invalid, Result};
 use crate::quat::{Quat, Vec3};
 use std::f64::consts::PI;
@@ -89,10 +90,12 @@ impl Cap {
         Ok(Cap { center: unit(center, "center")?, radius: angle_param("radius", radius, 0.0, PI)? })
     }
 
+    /// The centre direction (unit).
     pub fn center(&self) -> Vec3 {
         self.center
     }
 
+    /// The angular radius, radians.
     pub fn radius(&self) -> f64 {
         self.radius
     }
@@ -258,10 +261,12 @@ impl CapMinusCap {
         Ok(CapMinusCap { outer, hole })
     }
 
+    /// The cap the hole is cut from.
     pub fn outer(&self) -> Cap {
         self.outer
     }
 
+    /// The cap removed.
     pub fn hole(&self) -> Cap {
         self.hole
     }
@@ -336,6 +341,7 @@ impl<R: SwingRegion> SwingConstraint<R> {
         Ok(SwingConstraint { axis: unit(axis, "axis")?, region })
     }
 
+    /// The region of limb directions.
     pub fn region(&self) -> &R {
         &self.region
     }
@@ -361,6 +367,22 @@ impl<R: SwingRegion> SwingConstraint<R> {
     /// Signed rotation-angle distance to the boundary (negative inside).
     pub fn signed_distance(&self, q: Quat) -> f64 {
         self.region.signed_distance(q.rotate(self.axis))
+    }
+}
+
+impl<R: SwingRegion> Constraint for SwingConstraint<R> {
+    fn is_valid(&self, q: Quat) -> bool {
+        SwingConstraint::is_valid(self, q)
+    }
+
+    fn correct(&self, q: Quat) -> Quat {
+        SwingConstraint::correct(self, q)
+    }
+}
+
+impl<R: SwingRegion> SignedDistance for SwingConstraint<R> {
+    fn signed_distance(&self, q: Quat) -> f64 {
+        SwingConstraint::signed_distance(self, q)
     }
 }
 
@@ -612,6 +634,16 @@ impl SwingTwist {
         } else {
             out
         }
+    }
+}
+
+impl Constraint for SwingTwist {
+    fn is_valid(&self, q: Quat) -> bool {
+        SwingTwist::is_valid(self, q)
+    }
+
+    fn correct(&self, q: Quat) -> Quat {
+        SwingTwist::correct(self, q)
     }
 }
 

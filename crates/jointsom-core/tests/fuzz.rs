@@ -8,7 +8,7 @@
 //!
 //! Each target runs a fixed number of cases: its own base count (a second
 //! or two on a 2-core machine) times `JOINTSOM_FUZZ_SCALE` (default 1; CI
-//! runs more, long development sessions far more), in batches of 256, each
+//! runs more, long runs during development far more), in batches of 256, each
 //! batch seeded from `JOINTSOM_FUZZ_SEED` (default 0) and its number: the
 //! same cases on every machine, however fast.
 

@@ -2,10 +2,10 @@
 //! search per sign (`Som::winner_two_pass`): bit-identical index, distance
 //! and sign on random, trained, tied, scaled and sign-symmetric maps.
 
-use jointsom_core::index::TileIndex;
-use jointsom_core::kernels::{Kernel, Weights};
 use jointsom_core::quat::Quat;
 use jointsom_core::simd::Level;
+use jointsom_core::som::tiles::TileIndex;
+use jointsom_core::som::winner::{Kernel, Weights};
 use jointsom_core::som::{train, Lattice, SignMode, Som, SomParams};
 use jointsom_core::synthetic::spiral_cap;
 use rand::{RngExt, SeedableRng};

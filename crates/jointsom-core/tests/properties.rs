@@ -8,7 +8,7 @@
 //! `proptest-regressions/` file into the source tree; proptest still prints
 //! the minimal failing input.
 
-use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::constraint::{ConeConstraint, Constraint};
 use jointsom_core::quat::{wrap_angle, Quat, Vec3};
 use jointsom_core::som::{train, EpochReport, Lattice, Schedule, SignMode, Som, SomParams, TrainingRng, Winner};
 use jointsom_core::Error;
@@ -834,8 +834,8 @@ fn som_results_do_not_depend_on_thread_count() {
 /// through the switch to `lr < 1` (the weights written back).
 #[test]
 fn learning_rate_one_epochs_match_the_reference_protocol() {
-    use jointsom_core::kernels::Kernel;
     use jointsom_core::som::train_with_kernel;
+    use jointsom_core::som::winner::Kernel;
     let mut s = 0x9e37_79b9_7f4a_7c15u64;
     let mut unit = || {
         let mut c = [0.0; 4];

@@ -5,7 +5,7 @@
 //! `(n, 4)` scalar-last `(x, y, z, w)`, vectors `(n, 3)`. The Python layer
 //! (`jointsom._validation`) converts user input into that form first.
 
-use jointsom_core::constraint::ConeConstraint;
+use jointsom_core::constraint::{ConeConstraint, Constraint, SignedDistance};
 use jointsom_core::learned::{LearnedConstraint, LearnedParams};
 use jointsom_core::quat::{quats_from_flat, vec3s_from_flat, Quat, Vec3};
 use jointsom_core::region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingTwist};
@@ -238,17 +238,11 @@ impl Cone {
     }
 
     fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let q = quats(&q, "q")?;
-        let c = self.inner;
-        let r = detach(py, || c.is_valid_all(q));
-        Ok(r.into_pyarray(py))
+        is_valid_rows(py, &self.inner, q)
     }
 
-    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = quats(&q, "q")?;
-        let c = self.inner;
-        let r = detach(py, || c.correct_all(q));
-        Ok(quat_array(py, r))
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
     }
 }
 
@@ -256,47 +250,26 @@ fn vec3(v: [f64; 3]) -> Vec3 {
     Vec3::new(v[0], v[1], v[2])
 }
 
-/// The array methods shared by every exact constraint class: `is_valid`,
-/// `correct` (and `signed_distance` where the region has one).
-macro_rules! constraint_methods {
-    ($ty:ident) => {
-        constraint_methods!($ty, map);
-    };
-    ($ty:ident, $map:ident) => {
-        #[pymethods]
-        impl $ty {
-            fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-                let q = quats(&q, "q")?;
-                let c = &self.inner;
-                let r = detach(py, || batch::$map(q, |q| c.is_valid(*q)));
-                Ok(r.into_pyarray(py))
-            }
-
-            fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-                let q = quats(&q, "q")?;
-                let c = &self.inner;
-                let r = detach(py, || batch::$map(q, |q| c.correct(*q)));
-                Ok(quat_array(py, r))
-            }
-        }
-    };
+/// `c.is_valid` of every row of `q` ((n, 4) scalar-last), off the GIL:
+/// the `is_valid` method of every constraint class.
+fn is_valid_rows<'py>(py: Python<'py>, c: &impl Constraint, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    let q = quats(&q, "q")?;
+    let r = detach(py, || c.is_valid_all(q));
+    Ok(r.into_pyarray(py))
 }
 
-macro_rules! signed_distance_method {
-    ($ty:ident) => {
-        signed_distance_method!($ty, map);
-    };
-    ($ty:ident, $map:ident) => {
-        #[pymethods]
-        impl $ty {
-            fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-                let q = quats(&q, "q")?;
-                let c = &self.inner;
-                let r = detach(py, || batch::$map(q, |q| c.signed_distance(*q)));
-                Ok(r.into_pyarray(py))
-            }
-        }
-    };
+/// `c.correct` of every row, likewise.
+fn correct_rows<'py>(py: Python<'py>, c: &impl Constraint, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+    let q = quats(&q, "q")?;
+    let r = detach(py, || c.correct_all(q));
+    Ok(quat_array(py, r))
+}
+
+/// `c.signed_distance` of every row, likewise.
+fn signed_distance_rows<'py>(py: Python<'py>, c: &impl SignedDistance, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+    let q = quats(&q, "q")?;
+    let r = detach(py, || c.signed_distance_all(q));
+    Ok(r.into_pyarray(py))
 }
 
 /// A joint that does not move: valid within `tol` radians of a recorded
@@ -323,9 +296,19 @@ impl StaticJoint {
     fn tol(&self) -> f64 {
         self.inner.tol()
     }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        is_valid_rows(py, &self.inner, q)
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
+
+    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+        signed_distance_rows(py, &self.inner, q)
+    }
 }
-constraint_methods!(StaticJoint);
-signed_distance_method!(StaticJoint);
 
 /// Indices (ascending) of `q` thinned so that no two kept rotations are
 /// within `min_angle` radians (`jointsom_core::fixed::thin`).
@@ -356,9 +339,19 @@ impl EllipticCone {
         let region = EllipticCap::new(vec3(axis), vec3(toward), a, b).map_err(to_py)?;
         Ok(EllipticCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
     }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        is_valid_rows(py, &self.inner, q)
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
+
+    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+        signed_distance_rows(py, &self.inner, q)
+    }
 }
-constraint_methods!(EllipticCone);
-signed_distance_method!(EllipticCone);
 
 /// A circular swing cone whose centre need not be the rest axis.
 #[pyclass(module = "jointsom._core", frozen)]
@@ -373,9 +366,19 @@ impl CapCone {
         let region = Cap::new(vec3(center), radius).map_err(to_py)?;
         Ok(CapCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
     }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        is_valid_rows(py, &self.inner, q)
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
+
+    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+        signed_distance_rows(py, &self.inner, q)
+    }
 }
-constraint_methods!(CapCone);
-signed_distance_method!(CapCone);
 
 /// A swing cone with an offset cone removed (non-convex); twist free.
 #[pyclass(module = "jointsom._core", frozen)]
@@ -392,9 +395,19 @@ impl ConeMinusCone {
         let region = CapMinusCap::new(outer, hole).map_err(to_py)?;
         Ok(ConeMinusCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
     }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        is_valid_rows(py, &self.inner, q)
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
+
+    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+        signed_distance_rows(py, &self.inner, q)
+    }
 }
-constraint_methods!(ConeMinusCone);
-signed_distance_method!(ConeMinusCone);
 
 /// Swing cone plus twist range (Lee's conic and axial constraints).
 #[pyclass(module = "jointsom._core", frozen, name = "SwingTwist")]
@@ -424,8 +437,15 @@ impl PySwingTwist {
         let r = detach(py, || batch::map(q, |q| c.clamp_separately(*q)));
         Ok(quat_array(py, r))
     }
+
+    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        is_valid_rows(py, &self.inner, q)
+    }
+
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
 }
-constraint_methods!(PySwingTwist);
 
 /// A Kohonen map over quaternions (see `jointsom_core::som`).
 #[pyclass(module = "jointsom._core", frozen, name = "Som")]
@@ -664,23 +684,20 @@ impl Learned {
     }
 
     // The learned constraint reads a large model per query: its batches
-    // run in Morton order, each query leaving a hint for the next
-    // (`is_valid_all`, `correct_all`), returned in the input order.
+    // run in Morton order, each query leaving a hint for the next (its
+    // `Constraint` batch methods), returned in the input order.
     fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let q = quats(&q, "q")?;
-        let c = &self.inner;
-        let r = detach(py, || c.is_valid_all(q));
-        Ok(r.into_pyarray(py))
+        is_valid_rows(py, &self.inner, q)
     }
 
-    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = quats(&q, "q")?;
-        let c = &self.inner;
-        let r = detach(py, || c.correct_all(q));
-        Ok(quat_array(py, r))
+    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+        correct_rows(py, &self.inner, q)
+    }
+
+    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+        signed_distance_rows(py, &self.inner, q)
     }
 }
-signed_distance_method!(Learned, map_coherent);
 
 /// The random stream of a training run, for replaying it independently:
 /// (initial weights (n_nodes, 4), orders (n_epochs, n_patterns) uint32).
@@ -706,14 +723,14 @@ fn training_plan<'py>(
 
 /// The vector code in use and every level this CPU can run:
 /// `{"level": ..., "kernel": ..., "levels": [...], "kernels": [...]}`
-/// (query levels `portable`/`avx2`/`avx512`; winner-search kernels
-/// `scalar`/`avx2`/`avx2-f32`/`avx512`/`avx512-f32`). Every choice gives
-/// the same answers; `JOINTSOM_SIMD` and `JOINTSOM_KERNEL` pick a lower
-/// one for measurements.
+/// (levels `portable`/`avx2`/`avx512`; winner-search kernels
+/// `scalar`/`avx2`/`avx2-f32`/`avx512`/`avx512-f32`, the f32 screen being
+/// the default within a level). Every choice gives the same answers;
+/// `JOINTSOM_SIMD` picks a lower level for everything, for measurements.
 #[pyfunction]
 fn simd_info(py: Python<'_>) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
-    use jointsom_core::kernels::Kernel;
     use jointsom_core::simd::Level;
+    use jointsom_core::som::winner::Kernel;
     let d = pyo3::types::PyDict::new(py);
     d.set_item("level", Level::best().name())?;
     d.set_item("kernel", Kernel::detect().name())?;

@@ -24,8 +24,8 @@
 //! sweep: every `SWEEP_PERIOD` presentations the slots some node holds are
 //! marked (one pass over the nodes) and the others freed for the next new
 //! patterns, so the search length stays near the live count (about 33 live
-//! and up to 32 dead here: `train_speed 30 10` 435 -> about 190 ns per
-//! presentation on an AMD EPYC). When most slots are free, as after the
+//! and up to 32 dead here; the timings: `docs/design/performance.md`,
+//! "Training"). When most slots are free, as after the
 //! random initial weights are overwritten, the live ones are renumbered to
 //! the front.
 //!
@@ -34,21 +34,16 @@
 //! algorithm's, bit for bit, with `lr = 1` as an exact copy (see
 //! [`super::Som::present`]).
 
-use super::{Lattice, NodeBox};
-use crate::kernels::Kernel;
+use super::training::NodeBox;
+use super::winner::Kernel;
+use crate::lattice::Lattice;
+use crate::simd::Level;
 
-/// Whether `kernel` asks for vector code and this CPU has AVX2 (the
-/// scalar kernel runs the plain loops, so tests compare both).
+/// Whether `kernel` asks for vector code and this CPU runs
+/// [`Level::Avx2`] (the scalar kernel runs the plain loops, so tests
+/// compare both).
 fn avx2(kernel: Kernel) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        kernel.runnable() != Kernel::Scalar && is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = kernel;
-        false
-    }
+    kernel.runnable().level() != Level::Portable && Level::Avx2.supported()
 }
 
 /// Presentations between two sweeps for dead slots. Between two, up to
@@ -98,7 +93,7 @@ pub(super) struct Copies {
 impl Copies {
     /// The map `w` (four component slices of the lattice's length) as slots:
     /// nodes with bit-identical weights share one. `kernel` chooses the
-    /// vector loops (any but [`Kernel::Scalar`], where the CPU has AVX2) or
+    /// vector loops (any but [`Kernel::SCALAR`], where the CPU has AVX2 and FMA) or
     /// the plain ones; the answers are the same.
     pub(super) fn new(lattice: Lattice, w: [&[f64]; 4], kernel: Kernel) -> Copies {
         let n = lattice.len();
@@ -399,7 +394,8 @@ impl Copies {
 /// the smallest.
 ///
 /// # Safety
-/// AVX2; every array has at least `n` entries, `n` a multiple of `STEP`.
+/// The CPU supports AVX2. Every array has at least `n` entries, `n` a
+/// multiple of `STEP`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn measure_avx2(v: &[Vec<f64>; 4], dist: &mut [f64], n: usize, x: [f64; 4]) -> f64 {
@@ -431,7 +427,8 @@ unsafe fn measure_avx2(v: &[Vec<f64>; 4], dist: &mut [f64], n: usize, x: [f64; 4
 /// The smallest of `dist[..n]`.
 ///
 /// # Safety
-/// AVX2; `dist` has at least `n` entries, `n` a multiple of `STEP`.
+/// The CPU supports AVX2. `dist` has at least `n` entries, `n` a multiple of
+/// `STEP`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn min_avx2(dist: &[f64], n: usize) -> f64 {
@@ -451,8 +448,8 @@ unsafe fn min_avx2(dist: &[f64], n: usize) -> f64 {
 /// `first`, and whether there were several.
 ///
 /// # Safety
-/// AVX2; `dist` and `first` have at least `n` entries, `n` a multiple of
-/// `STEP`.
+/// The CPU supports AVX2. `dist` and `first` have at least `n` entries, `n` a
+/// multiple of `STEP`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn pick_avx2(dist: &[f64], first: &[f64], n: usize, m: f64) -> (usize, bool) {
@@ -484,7 +481,7 @@ unsafe fn pick_avx2(dist: &[f64], first: &[f64], n: usize, m: f64) -> (usize, bo
 /// the last block overlapping the one before.
 ///
 /// # Safety
-/// AVX2.
+/// The CPU supports AVX2. `run` has at least 4 entries.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -511,8 +508,8 @@ unsafe fn fill_avx2(run: &mut [u32], s: u32) {
 /// The lowest `j` in `a..e` with `owner[j] == s`, 8 entries at a time.
 ///
 /// # Safety
-/// AVX2; `a < e <= owner.len() - 7`, so every 8-entry load from `a` in
-/// steps of 8 below `e` stays inside `owner`.
+/// The CPU supports AVX2. `a < e <= owner.len() - 7`, so every 8-entry load
+/// from `a` in steps of 8 below `e` stays inside `owner`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -537,7 +534,7 @@ unsafe fn find_avx2(owner: &[u32], a: usize, e: usize, s: u32) -> Option<usize> 
 
 #[cfg(test)]
 mod tests {
-    use super::super::node_boxes;
+    use super::super::training::node_boxes;
     use super::*;
 
     /// The search stays short: once the random initial vectors are

@@ -13,13 +13,13 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import _core
-from ._validation import check_choice, check_int
+from .. import _core
+from .._validation import check_choice, check_int
+from ..constraint import ConeConstraint, ConeMinusConeConstraint, EllipticConeConstraint, SwingTwistConstraint
+from ..learned import LearnedConstraint
+from ..quat import X_AXIS, from_limb, multiply
+from ..sampling import sample_cone_directions, sample_sphere
 from .baselines import AnalyticBaseline, NearestSampleBaseline, OneClassSVMBaseline, PaperBaseline, TangentBaseline
-from .constraint import ConeConstraint, ConeMinusConeConstraint, EllipticConeConstraint, SwingTwistConstraint
-from .learned import LearnedConstraint
-from .quat import X_AXIS, from_limb, multiply
-from .sampling import sample_cone_directions, sample_sphere
 
 __all__ = ["REGIONS", "compare", "METHODS"]
 
@@ -99,7 +99,7 @@ def run_region(name, seed, *, n_train=5000, n_test=20_000, methods=METHODS, plot
             "us_per_query": dt / len(test) * 1e6,
         }
     if plot is not None and "learned" in methods:
-        from .plots import region_plot
+        from .figures import region_plot  # matplotlib: only when a plot is asked for
 
         learned = _methods(lattice, seed)["learned"].fit(train)
         region_plot(plot, train=train, learned=learned, ideal=ideal, test=test,

@@ -22,11 +22,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import _core
-from ._validation import as_axis, as_quats
-from .constraint import SwingTwistConstraint
-from .quat import X_AXIS, align_hemisphere
-from .som import QuaternionSOM
+from .. import _core
+from .._optional import import_optional
+from .._validation import as_axis, as_quats
+from ..constraint import SwingTwistConstraint
+from ..quat import X_AXIS, align_hemisphere
+from ..som import QuaternionSOM
 
 __all__ = ["PaperBaseline", "NearestSampleBaseline", "OneClassSVMBaseline", "TangentBaseline", "AnalyticBaseline"]
 
@@ -42,8 +43,13 @@ def _signed_to(q, ref):
     return np.where((q @ ref)[:, None] < 0, -q, q)
 
 
+# The core's log and exp maps (``jointsom_core``'s ``tangent`` and
+# ``exp_at``) have no Python binding; these NumPy versions are the
+# baselines' own, and their last bits are NumPy's.
+
+
 def _rotvec(mu, q):
-    """Rotation vectors of mu* q (sign aligned), shape (n, 3)."""
+    """Rotation vectors of mu* q (sign aligned), shape (n, 3): the log map at mu."""
     r = _core.quat_multiply(np.ascontiguousarray(np.broadcast_to(_core.quat_conjugate(mu[None])[0], q.shape)), q)
     r = np.where(r[:, 3:4] < 0, -r, r)
     s = np.linalg.norm(r[:, :3], axis=1)
@@ -54,6 +60,7 @@ def _rotvec(mu, q):
 
 
 def _exp(mu, t):
+    """mu turned by the rotation vectors t: the exp map at mu."""
     a = np.linalg.norm(t, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         axis = np.where(a[:, None] > 0, t / a[:, None], 0.0)
@@ -119,7 +126,7 @@ class OneClassSVMBaseline:
         self.nu, self.gamma, self.bisection_steps = nu, gamma, bisection_steps
 
     def fit(self, q):
-        from sklearn.svm import OneClassSVM
+        OneClassSVM = import_optional("sklearn.svm", extra="paper", purpose="The one-class SVM baseline").OneClassSVM
 
         self.samples_ = align_hemisphere(as_quats(q)[0])
         self.mean_ = _mean_quat(self.samples_)

@@ -17,7 +17,7 @@ is at most a threshold), so one fit gives its whole recall-volume curve:
   the curve grows or shrinks both limits together and its dot is the
   fitted limit;
 - ``nearest``, ``tangent``, ``paper``, ``ocsvm``: the baselines of
-  :mod:`jointsom.baselines`, each with its own distance as the score.
+  :mod:`jointsom.paper.baselines`, each with its own distance as the score.
 
 The acceptance checks: at the volume of the fitted analytic limit, the
 learned constraint accepts at least as many held-out frames; at 95%
@@ -36,12 +36,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import _core
-from ._validation import as_quats
+from .. import _core
+from .._validation import as_quats
+from ..errors import DataFileError
+from ..io import atomic_write
+from ..learned import LearnedConstraint
+from ..motion import load_joint
 from .baselines import AnalyticBaseline, NearestSampleBaseline, OneClassSVMBaseline, PaperBaseline, TangentBaseline, _rotvec
-from .errors import DataFileError
-from .learned import LearnedConstraint
-from .motion import load_joint
 
 __all__ = ["evaluate_motion", "format_motion_table", "recall_volume_curve", "DATASETS"]
 
@@ -80,7 +81,7 @@ class _Learned:
         return self
 
     def score(self, q):
-        return self.model._inner.hull_distance(np.ascontiguousarray(q)) / self.model.h_
+        return self.model.hull_distance(q) / self.model.h_
 
 
 class _Analytic:
@@ -221,11 +222,15 @@ def _parts(track, split, blocks, max_parts):
     return labels, uniq[:max_parts] if max_parts else uniq
 
 
-def evaluate_motion(data="../shared/data", out=None, *, quick=False, seed=0, n_random=100_000, progress=None):
+def evaluate_motion(data, out=None, *, quick=False, seed=0, n_random=100_000, progress=None):
     """Run the held-out evaluation; write ``motion.json``, ``motion.md``,
     ``motion-curves.png`` and ``motion-sparse.png`` into ``out`` when given.
-    ``quick``: one CMU and one DeepMimic shoulder, 3 held-out parts, the
-    learned and analytic methods and two sparse levels (a smoke test)."""
+
+    ``data`` is the folder holding ``mocap/cmu/01_01.bvh`` and
+    ``mocap/deepmimic/humanoid3d_*.txt`` (required: the recordings are not
+    part of jointsom). ``quick``: one CMU and one DeepMimic shoulder, 3
+    held-out parts, the learned and analytic methods and two sparse levels
+    (a smoke test)."""
     data = Path(data)
     t0 = time.perf_counter()
     n_random = 20_000 if quick else int(n_random)
@@ -401,8 +406,7 @@ def motion_markdown(result) -> list[str]:
 
 
 def write_motion_report(out, result):
-    from .io import atomic_write
-    from .plots import motion_curves_plot, sparse_plot
+    from .figures import motion_curves_plot, sparse_plot  # matplotlib: only when writing
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -14,9 +14,12 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from . import __version__
-from .experiments import EXPERIMENTS, PAPER_E3, parse_row
-from .plots import PANELS, aggregate, figure2_panel
+from .._optional import import_optional
+from .._version import __version__
+from ..io import CsvLog, atomic_write
+from .experiments import EXPERIMENTS, PAPER_E3, RESULT_FIELDS, parse_row
+from .figures import PANELS, aggregate, figure2_panel
+from .motion_eval import motion_markdown
 
 __all__ = ["build_report", "claims"]
 
@@ -174,9 +177,9 @@ def _machine():
 
 
 def _versions():
-    import matplotlib
     import scipy
 
+    matplotlib = import_optional("matplotlib", extra="paper", purpose="The Figure 2 report")
     return f"jointsom {__version__}, Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, matplotlib {matplotlib.__version__}"
 
 
@@ -208,9 +211,6 @@ def _motion_result(out: Path):
 def build_report(out, rows=None, *, meta=None) -> dict:
     """Figures, ``report.md`` and ``report.html`` in folder ``out`` from
     ``out/results.csv`` (or the given typed ``rows``). Returns the claims."""
-    from .io import CsvLog, atomic_write
-    from .experiments import RESULT_FIELDS
-
     out = Path(out)
     if rows is None:
         rows = [parse_row(r) for r in CsvLog(out / "results.csv", RESULT_FIELDS).read_rows()]
@@ -262,8 +262,6 @@ def build_report(out, rows=None, *, meta=None) -> dict:
             md += [""]
     motion = _motion_result(out)
     if motion is not None:
-        from .motion_eval import motion_markdown
-
         md += motion_markdown(motion)
     text_md = "\n".join(md) + "\n"
 
@@ -298,8 +296,6 @@ def build_report(out, rows=None, *, meta=None) -> dict:
             if (out / f"compare-{c['region']}.png").exists():
                 h += [img(f"compare-{c['region']}")]
     if motion is not None:
-        from .motion_eval import motion_markdown
-
         h += ["<h2>Recorded motion: held-out recall against volume</h2>",
               "<pre>" + html.escape("\n".join(motion_markdown(motion)[2:-4])) + "</pre>"]
         for p in ("motion-curves", "motion-sparse"):

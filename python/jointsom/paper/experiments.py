@@ -9,13 +9,15 @@ import time
 
 import numpy as np
 
-from . import __version__
-from ._validation import check_float, check_int
-from .errors import InvalidParameterError
-from .constraint import ConeConstraint
-from .metrics import evaluate
-from .sampling import sample_cone, sample_sphere
-from .som import QuaternionSOM
+from .. import executors
+from .._validation import check_float, check_int
+from .._version import __version__
+from ..constraint import ConeConstraint
+from ..errors import DataFileError, InvalidParameterError
+from ..io import CsvLog
+from ..metrics import evaluate
+from ..sampling import sample_cone, sample_sphere
+from ..som import QuaternionSOM
 
 __all__ = ["reproduce", "run_once", "PAPER_E3", "grid_shape", "grid", "config_key", "EXPERIMENTS", "sweep"]
 
@@ -254,10 +256,6 @@ def sweep(experiments, *, reps=10, out, executor="local", workers=None, resume=F
     """
     from pathlib import Path
 
-    from .errors import DataFileError
-    from .executors import make_executor
-    from .io import CsvLog
-
     reps = 2 if quick else check_int(reps, "reps", 1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -304,7 +302,7 @@ def sweep(experiments, *, reps=10, out, executor="local", workers=None, resume=F
 
                 bar = tqdm(total=len(items), desc="runs", unit="run", file=sys.stderr, smoothing=0.05)
             try:
-                with make_executor(executor, workers) as ex:
+                with executors.make_executor(executor, workers) as ex:
                     for (cfg, rep, _seed), run in ex.map_unordered(_task, items):
                         for e in tasks[(config_key(cfg), rep)][1]:
                             log.append(_row(e, cfg, rep, run))

@@ -1,10 +1,23 @@
-//! Which hand-written vector code the queries run: AVX-512F (8 lanes of
-//! f64), AVX2 with FMA (4 lanes), or portable Rust. Every level gives
-//! bit-identical answers (each kernel repeats the portable arithmetic lane
-//! by lane, and tests compare every level this CPU has); only the speed
-//! differs.
+//! Which hand-written vector code runs: AVX-512F (8 lanes of f64), AVX2
+//! with FMA (4 lanes), or portable Rust, chosen once per process for
+//! everything (training, the winner search, the tile index and the learned
+//! constraint) by [`Level::best`]. Every level gives bit-identical answers
+//! (each kernel repeats the portable arithmetic lane by lane, and tests
+//! compare every level this CPU has); only the speed differs.
+//!
+//! The environment variable `JOINTSOM_SIMD` (`portable`, `avx2`, `avx512`)
+//! picks a lower level than the CPU's best, for measurements and for the
+//! tests that rerun the suite at each level.
+//!
+//! Helpers shared by the vector code of several modules live in one file
+//! per instruction set (`simd/avx2.rs`, `simd/avx512.rs`, crate-internal).
 
-/// An instruction-set level of the query kernels.
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx512;
+
+/// An instruction-set level of the vector code.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Level {
     /// Plain Rust (any CPU).
@@ -51,6 +64,19 @@ impl Level {
         }
     }
 
+    /// This level if this CPU can run it, else [`Level::Portable`] (the
+    /// same answers, bit for bit): a `Level` value can be built by any
+    /// caller, and running vector code the CPU lacks would be undefined
+    /// behaviour.
+    #[inline]
+    pub fn runnable(self) -> Level {
+        if self.supported() {
+            self
+        } else {
+            Level::Portable
+        }
+    }
+
     /// `portable`, `avx2` or `avx512`.
     pub fn name(self) -> &'static str {
         match self {
@@ -58,33 +84,5 @@ impl Level {
             Level::Avx2 => "avx2",
             Level::Avx512 => "avx512",
         }
-    }
-}
-
-/// AVX2 helpers shared by the kernels.
-#[cfg(target_arch = "x86_64")]
-pub(crate) mod avx2 {
-    use std::arch::x86_64::*;
-
-    /// The smallest of the 4 lanes (no NaN lanes).
-    ///
-    /// # Safety
-    /// AVX2.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    pub unsafe fn reduce_min(v: __m256d) -> f64 {
-        let m = _mm256_min_pd(v, _mm256_permute2f128_pd::<1>(v, v));
-        let m = _mm_min_pd(_mm256_castpd256_pd128(m), _mm_unpackhi_pd(_mm256_castpd256_pd128(m), _mm256_castpd256_pd128(m)));
-        _mm_cvtsd_f64(m)
-    }
-
-    /// Lane bits of a comparison result (bit `i` for lane `i`).
-    ///
-    /// # Safety
-    /// AVX2.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    pub unsafe fn bits(v: __m256d) -> u8 {
-        _mm256_movemask_pd(v) as u8
     }
 }

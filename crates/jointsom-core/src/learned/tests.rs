@@ -165,7 +165,7 @@ fn tangent_and_exp_are_inverse() {
     let t = tangent(p, x);
     assert!((t.norm() - p.angle_to(x)).abs() < 1e-12);
     assert!(exp_at(p, t).angle_to(x) < 1e-12);
-    assert!(tangent(p, -x).norm() - t.norm() < 1e-12);
+    assert!((tangent(p, -x).norm() - t.norm()).abs() < 1e-12);
 }
 
 #[test]

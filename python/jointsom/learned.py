@@ -395,11 +395,7 @@ class LearnedConstraint(BaseEstimator):
             return cls._static_from_dict(doc, path, params, extra, n_input, spread)
         som = QuaternionSOM.from_dict(_typed(_field(doc, "som", path), (dict,), "som", path, "an object"),
                                       schema_version=schema_version, path=path, where="som.")
-        kw = {}
-        for k in ("k", "reach", "max_iter"):
-            kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
-        kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
-        kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+        kw = _query_params(params, path)
         axis = _axis_field(params, path)
         samples = _samples_field(doc, path)
         owners = _field(doc, "owners", path)
@@ -428,11 +424,7 @@ class LearnedConstraint(BaseEstimator):
     @classmethod
     def _static_from_dict(cls, doc, path, params, extra, n_input, spread):
         """A static joint's model: its parameters and reference rotations."""
-        kw = {}
-        for k in ("k", "reach", "max_iter"):
-            kw[k] = _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
-        kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
-        kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+        kw = _query_params(params, path)
         kw["tol"] = _typed(_field(params, "tol", path, "params."), (int, float), "params.tol", path, "a number >= 0")
         shape = _field(params, "shape", path, "params.")
         if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(v, int) and not isinstance(v, bool) for v in shape)):
@@ -506,6 +498,16 @@ class LearnedConstraint(BaseEstimator):
 
 
 # -- fields of a learned model's document ----------------------------------------------
+
+
+def _query_params(params, path):
+    """``k``, ``reach``, ``max_iter``, ``margin`` and ``mode`` from a model
+    document's ``params`` (learned and static models alike)."""
+    kw = {k: _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
+          for k in ("k", "reach", "max_iter")}
+    kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
+    kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+    return kw
 
 
 def _axis_field(params, path):

@@ -16,6 +16,7 @@ use std::collections::HashMap;
 
 use crate::constraint::{Constraint, SignedDistance, BOUNDARY_TOL};
 use crate::error::{invalid, Error, Result};
+use crate::learned::{exp_at, tangent};
 use crate::quat::Quat;
 
 /// Indices of a subset of `samples` in which no two are within `min_angle`
@@ -183,13 +184,9 @@ impl StaticConstraint {
         if angle <= self.tol + BOUNDARY_TOL {
             return q;
         }
-        // Slerp on the 3-sphere, where the angle between r and q is half
-        // the rotation angle; r is in q's hemisphere, so half <= pi/2.
-        let half = angle / 2.0;
-        let step = self.tol * (1.0 - 1e-9) / 2.0;
-        let (a, b) = (((half - step).sin()) / half.sin(), step.sin() / half.sin());
-        let out = Quat::from_xyzw(a * r.x + b * q.x, a * r.y + b * q.y, a * r.z + b * q.z, a * r.w + b * q.w);
-        out.try_normalize().unwrap_or(r)
+        // Along the log map at r (r is in q's hemisphere, so the result is
+        // too).
+        exp_at(r, tangent(r, q).scale(self.tol * (1.0 - 1e-9) / angle))
     }
 }
 

@@ -11,9 +11,11 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: demo test test-rust test-python bench build clean simd-levels mutants mutants-ci
+.PHONY: demo test test-rust test-python bench build clean simd-levels mutants mutants-ci chromium
 
+# The whole-take workflow on the bundled take, then the paper's headline.
 demo: $(BUILD)
+	$(VPY) -m jointsom demo --out demo-output
 	$(VPY) -m jointsom reproduce --reps 10
 
 test: test-rust test-python mutants-ci
@@ -35,8 +37,14 @@ test-rust:
 simd-levels:
 	@echo "SIMD levels exercised: $$(cargo run -q --release -p jointsom-core --example simd_levels | tr ' ' '+' | paste -sd' ' -) (CPU: $$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'), family $$(grep -m1 'cpu family' /proc/cpuinfo | cut -d: -f2 | tr -d ' '); avx512f: $$(grep -qw avx512f /proc/cpuinfo && echo yes || echo no))"
 
-test-python: $(BUILD)
+test-python: $(BUILD) chromium
 	$(VPY) -m pytest -q
+
+# Debian's Chromium, for the test that renders the HTML report headless.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { echo "installing Debian's chromium (the HTML report test renders in it)"; \
+		SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
 
 # Hand-chosen bugs, each applied to a copy of the tree (target/mutants):
 # the tests named for each must fail (tools/mutants.toml, docs/testing.md).
@@ -52,6 +60,7 @@ bench: $(BUILD) $(BENCH_DEPS)
 	$(VPY) benchmarks/bench_foundation.py --out benchmarks/results/foundation.md
 	$(VPY) benchmarks/bench_performance.py --out benchmarks/results/performance.md
 	$(VPY) benchmarks/bench_recorded_fit.py --out benchmarks/results/recorded-fit.md $(if $(wildcard ../shared/data/mocap),--data ../shared/data)
+	$(if $(wildcard ../shared/data/mocap),$(VPY) benchmarks/bench_skeleton.py --data ../shared/data --out benchmarks/results/skeleton.md)
 	$(VPY) benchmarks/combine.py
 
 build: $(BUILD)

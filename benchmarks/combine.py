@@ -18,14 +18,15 @@ and the performance benchmark (numba, cKDTree, learned-constraint
 queries, thread scaling, call overhead, growth; plot in
 [benchmarks/results/growth.png](benchmarks/results/growth.png)) and the
 default fit on recorded-motion-sized sets against the paper's 10,000-epoch
-fit.
+fit, and whole rigs (fit-skeleton, report and clean on the Character
+Creator takes, thinning, and rotation speed before and after cleaning).
 
 """
 
 
 def main():
     parts = []
-    for name in ("foundation.md", "performance.md", "recorded-fit.md"):
+    for name in ("foundation.md", "performance.md", "recorded-fit.md", "skeleton.md"):
         p = ROOT / "benchmarks" / "results" / name
         if p.exists():
             text = p.read_text(encoding="utf-8").strip()

@@ -8,7 +8,10 @@ Quaternion convention, everywhere: **scalar-last** ``(x, y, z, w)`` as in
 active rotations. The limb's rest axis is +x unless an ``axis`` is given.
 
 This namespace is the product: the estimators (:class:`QuaternionSOM`,
-:class:`LearnedConstraint`), the exact constraints, quaternion math,
+:class:`LearnedConstraint`, :class:`SkeletonConstraint` for a whole rig,
+:class:`HingeConstraint` for one-angle joints,
+and the engine-style limits :class:`SwingTwistLimit` and
+:class:`EulerBoxLimit`), the exact constraints, quaternion math,
 sampling, motion readers and files. Further modules: :mod:`jointsom.plots`
 (figures of a learned region, ``pip install jointsom[plot]``),
 :mod:`jointsom.executors` (local and ``dask://`` runs) and
@@ -37,7 +40,9 @@ from .errors import (
     QuaternionTypeError,
 )
 from .io import load_model, read_quaternions, save_model, write_quaternions_csv
+from .hinge import HingeConstraint
 from .learned import LearnedConstraint
+from .limits import EulerBoxLimit, SwingTwistLimit
 from .threads import get_num_threads, num_threads, set_num_threads
 from .metrics import evaluate
 from .motion import BvhMotion, MotionFileError, read_bvh, read_deepmimic
@@ -56,6 +61,7 @@ from .quat import (
     twist_angle,
 )
 from .sampling import sample_cone, sample_cone_directions, sample_sphere, sample_sphere_directions
+from .skeleton import SkeletonConstraint, read_take
 from .som import QuaternionSOM
 
 __all__ = [
@@ -65,6 +71,11 @@ __all__ = [
     "__version__",
     "QuaternionSOM",
     "LearnedConstraint",
+    "SkeletonConstraint",
+    "HingeConstraint",
+    "SwingTwistLimit",
+    "EulerBoxLimit",
+    "read_take",
     "ConeConstraint",
     "EllipticConeConstraint",
     "ConeMinusConeConstraint",

@@ -38,14 +38,16 @@ __all__ = [
     "limbs_to_quat",
     "quat_swing_twist",
     "quat_twist_angle",
+    "quat_log_at",
+    "quat_exp_at",
     "training_plan",
     "simd_info",
     "quat_thin",
     "quat_spread",
     "StaticJoint",
+    "HingeJoint",
     "Cone",
     "EllipticCone",
-    "CapCone",
     "ConeMinusCone",
     "SwingTwist",
     "Learned",
@@ -103,6 +105,12 @@ def quat_swing_twist(q: _F64, axis: _Vec3) -> tuple[_F64, _F64]:
 def quat_twist_angle(q: _F64, axis: _Vec3) -> _F64:
     """Signed twist angles in (-pi, pi] about `axis`, shape (n,)."""
 
+def quat_log_at(p: tuple[float, float, float, float], q: _F64) -> _F64:
+    """Rotation vectors (n, 3), radians, of p* q with q's sign nearest p: the log map at p."""
+
+def quat_exp_at(p: tuple[float, float, float, float], t: _F64) -> _F64:
+    """p turned by each rotation vector of t (n, 3): the exp map at p, (n, 4)."""
+
 def quat_thin(q: _F64, min_angle: float) -> npt.NDArray[np.uintp]:
     """Indices (ascending) of `q` thinned so that no two kept rotations are
     within `min_angle`."""
@@ -155,19 +163,34 @@ class StaticJoint:
     def signed_distance(self, q: _F64) -> _F64: ...
 
 @final
-class EllipticCone:
-    """An elliptic swing cone (two half-angles); twist free."""
+class HingeJoint:
+    """A hinge (knee, elbow): rotations about `axis` by a hinge angle in
+    [lo, hi] (an arc of the circle; lo, hi in [-2 pi, 2 pi], hi - lo at most
+    2 pi), at most `off_axis_tol` off the axis."""
 
-    def __new__(cls, axis: _Vec3, toward: _Vec3, a: float, b: float) -> EllipticCone: ...
+    def __new__(cls, axis: _Vec3, lo: float, hi: float, off_axis_tol: float) -> HingeJoint: ...
+    @property
+    def axis(self) -> _Vec3:
+        """The hinge axis, unit length."""
+
+    @property
+    def lo(self) -> float: ...
+    @property
+    def hi(self) -> float: ...
+    @property
+    def off_axis_tol(self) -> float: ...
+    def angles(self, q: _F64) -> tuple[_F64, _F64]:
+        """(off-axis angle in [0, pi], hinge angle in (-pi, pi]) per row."""
+
     def is_valid(self, q: _F64) -> npt.NDArray[np.bool_]: ...
     def correct(self, q: _F64) -> _F64: ...
     def signed_distance(self, q: _F64) -> _F64: ...
 
 @final
-class CapCone:
-    """A circular swing cone whose centre need not be the rest axis."""
+class EllipticCone:
+    """An elliptic swing cone (two half-angles); twist free."""
 
-    def __new__(cls, axis: _Vec3, center: _Vec3, radius: float) -> CapCone: ...
+    def __new__(cls, axis: _Vec3, toward: _Vec3, a: float, b: float) -> EllipticCone: ...
     def is_valid(self, q: _F64) -> npt.NDArray[np.bool_]: ...
     def correct(self, q: _F64) -> _F64: ...
     def signed_distance(self, q: _F64) -> _F64: ...

@@ -459,7 +459,193 @@ def cmd_compare(args):
 # -- parser ---------------------------------------------------------------------------
 
 
+# -- whole rigs ------------------------------------------------------------------------------
+
+
+def _pct(x) -> str:
+    return "" if x is None else f"{100 * x:.2f}%"
+
+
+def cmd_fit_skeleton(args):
+    from .executors import make_executor
+    from .skeleton import SkeletonConstraint, read_take
+
+    takes = [read_take(p, format=args.format) for p in args.takes]
+    model = SkeletonConstraint(joints=args.joints, exclude=args.exclude, recall=args.recall,
+                               max_margin=None if args.max_margin <= 0 else args.max_margin, folds=args.folds,
+                               min_spacing=args.min_spacing, static_tol=args.static_tol, limit_root=args.limit_root,
+                               random_state=args.seed, progress=_progress_flag(args))
+    if args.executor == "local" and args.workers == 1:
+        model.fit(takes)
+        how = "in this process"
+    else:
+        with make_executor(args.executor, args.workers) as ex:
+            how = ex.describe()
+            model.fit(takes, executor=ex)
+    model.save(args.output)
+    rows = model.summary()
+    out = sys.stdout
+    if not args.quiet:
+        width = max(len(r["joint"]) for r in rows)
+        print(f"{'joint':<{width}}  {'status':<8} {'frames':>7} {'margin_deg':>10} {'accepts':>8}", file=out)
+        for r in rows:
+            m = "" if r["margin_deg"] is None else f"{r['margin_deg']:.3g}"
+            print(f"{r['joint']:<{width}}  {r['status']:<8} {r['frames']:>7} {m:>10} {_pct(r['accepts']):>8}", file=out)
+    counts = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    frames = sum(t["frames"] for t in model.takes_)
+    wide = [r["joint"] for r in rows if (r["accepts"] or 0) > 0.25]
+    capped = [n for n, lim in model.limits_.items() if lim is not None and "capped_from_deg" in (lim.calibration_ or {})]
+    print(f"fit-skeleton: {len(rows)} joints ({', '.join(f'{n} {k}' for k, n in counts.items())}) from {frames} frames "
+          f"of {len(takes)} take(s), {how}; margins calibrated to accept {args.recall:.0%} of held-out frames"
+          + (f", {len(capped)} capped at {args.max_margin:g} deg (--max-margin)" if capped else "")
+          + f"; wrote {args.output} ({Path(args.output).stat().st_size / 1e6:.2f} MB)"
+          + (f". Over-permissive (accept over 25% of all rotations): {', '.join(wide)}" if wide else ""),
+          file=sys.stderr)
+    return 0
+
+
+def _load_skeleton(args):
+    from .skeleton import SkeletonConstraint
+
+    return SkeletonConstraint.load(args.model)
+
+
+def cmd_report(args):
+    from .skeleton import read_take
+
+    model = _load_skeleton(args)
+    takes = [read_take(p, format=args.format) for p in args.takes]
+    chk = model.check(takes)
+    report = chk.report()
+    if args.html:
+        _write_html(args.html, model, chk, report)
+    if args.json:
+        _dump_json(report)
+    else:
+        flagged = [n for n in report["ranking"] if report["joints"][n]["invalid_frames"]]
+        print(f"{report['frames']} frames in {len(takes)} file(s); {len(flagged)} of {len(report['ranking'])} joints "
+              "have frames outside their limits" + (":" if flagged else "."))
+        if flagged:
+            width = max(len(n) for n in flagged)
+            print(f"{'joint':<{width}}  {'status':<8} {'invalid':>8} {'share':>8} {'worst_deg':>9}  worst frame")
+            for n in flagged[: args.top]:
+                j = report["joints"][n]
+                w = j["worst"]
+                print(f"{n:<{width}}  {j['status']:<8} {j['invalid_frames']:>8} {_pct(j['invalid_fraction']):>8} "
+                      f"{w['outside_deg']:>9.3g}  {Path(w['file']).name} frame {w['frame']}")
+            if len(flagged) > args.top:
+                print(f"... and {len(flagged) - args.top} more (--top N, or --json for all)")
+    if args.fail_above is not None:
+        over = [n for n in report["ranking"] if report["joints"][n]["invalid_fraction"] > args.fail_above]
+        if over:
+            print(f"jointsom report: {len(over)} joint(s) exceed --fail-above {args.fail_above:g}: "
+                  f"{', '.join(over[:8])}{' ...' if len(over) > 8 else ''}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def _write_html(path, model, chk, report):
+    from .report_html import write_report_html
+
+    timelines = {n: chk.per_file(n) for n in report["ranking"] if report["joints"][n]["invalid_frames"]}
+    spheres = {}
+    for n in [n for n in report["ranking"] if n in timelines][:6]:
+        limit = model.limits_[n]
+        axis = getattr(limit, "axis_", None)
+        if axis is None or getattr(limit, "samples_", None) is None:
+            continue
+        q = np.concatenate([model.rotations(t, n) for t in chk.takes])
+        o = chk.outside[n]
+        spheres[n] = {"train": limit.limbs(), "flagged": limit.limbs(q[o > 0]), "worst": limit.limbs(q[int(np.argmax(o))])}
+    write_report_html(path, report, timelines, [t.frame_time for t in chk.takes], spheres,
+                      title=f"jointsom report: {', '.join(Path(f).name for f in report['files'][:3])}"
+                      + (" ..." if len(report["files"]) > 3 else ""))
+
+
+def cmd_clean(args):
+    from .io import atomic_write
+    from .skeleton import read_take
+
+    if Path(args.output).suffix.lower() != Path(args.input).suffix.lower():
+        raise OutputFormatError(f"{args.output}: `jointsom clean` writes the input's format ({args.input}), but the "
+                                f"output name has the suffix {Path(args.output).suffix!r}; name it with "
+                                f"{Path(args.input).suffix}, for example -o {Path(args.output).with_suffix(Path(args.input).suffix)}.")
+    if args.report and Path(args.report).suffix.lower() != ".json":
+        raise OutputFormatError(f"{args.report}: --report writes JSON; name it with .json.")
+    model = _load_skeleton(args)
+    take = read_take(args.input, format=args.format)
+    cleaned, report = model.clean(take, joints=args.joints, blend=args.blend)
+    cleaned.write(args.output)
+    if args.report:
+        with atomic_write(args.report, "w", encoding="utf-8") as f:
+            json.dump(_plain(report), f, indent=1)
+            f.write("\n")
+    changed = {n: j for n, j in report["joints"].items() if j["changed_runs"]}
+    frames = sum(b - a + 1 for j in changed.values() for _, a, b in j["changed_runs"])
+    invalid = sum(j["invalid_frames"] for j in changed.values())
+    print(f"clean: {invalid} invalid joint rotations in {len(changed)} joint(s) corrected onto their limits; "
+          f"{frames} joint-frames changed (with {args.blend:g} s of blending around each run); wrote {args.output}"
+          + (f" and {args.report}" if args.report else ""), file=sys.stderr)
+    return 0
+
+
+def cmd_evaluate_skeleton(args):
+    from .paper.skeleton_eval import evaluate_skeleton
+
+    from .paper.skeleton_eval import format_skeleton_summary
+
+    result = evaluate_skeleton(args.data, args.out, quick=args.quick, seed=args.seed, progress=_progress_flag(args))
+    print(format_skeleton_summary(result))
+    print(f"evaluate-skeleton: wrote {Path(args.out) / 'skeleton-eval.md'} (and .json, figures)", file=sys.stderr)
+    return 0
+
+
+def cmd_demo(args):
+    """The whole-take workflow on the bundled take: fit its rig's limits,
+    put a capture glitch into a copy (the left upper arm turned 100 degrees
+    for ten frames), report it and clean it."""
+    from .datasets import example_take
+    from .skeleton import read_take
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    take_path = example_take()
+    take = read_take(take_path)
+    joint, first, last = "CC_Base_L_Upperarm", 120, 129
+    frames = np.arange(first, last + 1)
+    q = take.local_quaternions(joint)[frames]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    turn = np.array([0.0, 0.0, np.sin(np.radians(50)), np.cos(np.radians(50))])  # 100 degrees about z
+    from .quat import multiply
+
+    glitched = take.copy()
+    glitched.set_local_quaternions(joint, multiply(np.tile(turn, (len(q), 1)), q), frames)
+    glitched.write(out / "take-with-glitch.bvh")
+    print(f"# The bundled take: {take_path.name}, {take.n_frames} frames, {len(take.joints)} joints. A copy with "
+          f"{joint} turned 100 degrees on frames {first}-{last} is {out / 'take-with-glitch.bvh'}.")
+    steps = [
+        ["fit-skeleton", str(take_path), "-o", str(out / "skeleton.json"), "-q"],
+        ["report", str(out / "skeleton.json"), str(out / "take-with-glitch.bvh"), "--top", "5",
+         "--html", str(out / "report.html")],
+        ["clean", str(out / "skeleton.json"), str(out / "take-with-glitch.bvh"), "-o", str(out / "take-cleaned.bvh"),
+         "--report", str(out / "clean-report.json")],
+        ["report", str(out / "skeleton.json"), str(out / "take-cleaned.bvh"), "--top", "5"],
+    ]
+    for step in steps:
+        print(f"\n$ jointsom {' '.join(step)}", flush=True)
+        sys.stderr.flush()
+        rc = main(step)
+        sys.stdout.flush()
+        if rc not in (0, 1):
+            return rc
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .skeleton import DEFAULT_BLEND, MAX_MARGIN
+
     p = argparse.ArgumentParser(
         prog="jointsom",
         description="Learn joint constraints from orientations with quaternion self-organizing maps. "
@@ -597,6 +783,84 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("-o", "--output", default=None, help="CSV to write (.csv); required unless --list-joints")
     common(k)
     k.set_defaults(func=cmd_correct, subparser=k)
+
+    def take_format(sp):
+        sp.add_argument("--format", choices=["bvh", "deepmimic"], default=None,
+                        help="take format (default: from each suffix: .bvh, DeepMimic .txt/.json)")
+
+    fs = sub.add_parser("fit-skeleton", help="learn every joint's limits from takes of one rig (BVH, DeepMimic)")
+    fs.add_argument("takes", nargs="+", metavar="TAKE", help="takes of one rig: .bvh files or DeepMimic clips")
+    fs.add_argument("-o", "--output", required=True, help="skeleton model to write (JSON, .json)")
+    fs.add_argument("--joints", action="append", default=None, metavar="GLOB",
+                    help="limit only the joints matching GLOB (fnmatch, case-sensitive; repeatable; default all)")
+    fs.add_argument("--exclude", action="append", default=None, metavar="GLOB",
+                    help="leave out the joints matching GLOB (repeatable)")
+    fs.add_argument("--recall", type=float, default=0.99,
+                    help="share of held-out frames each joint's calibrated margin accepts (default 0.99)")
+    fs.add_argument("--max-margin", type=float, default=MAX_MARGIN, metavar="DEG",
+                    help=f"no joint's margin exceeds this many degrees (default {MAX_MARGIN:g}: a take unlike the "
+                    "others can ask for a margin that accepts most rotations; 0: no cap)")
+    fs.add_argument("--folds", type=int, default=5,
+                    help="at most this many held-out parts: whole takes, dealt into parts when there are more; "
+                    "contiguous blocks for one take (default 5)")
+    fs.add_argument("--min-spacing", type=float, default=0.5,
+                    help="degrees: rotations closer than this to a kept one are dropped before learning (default 0.5)")
+    fs.add_argument("--static-tol", type=float, default=1.0,
+                    help="degrees: a joint whose rotations all lie within this of their mean is static (default 1)")
+    fs.add_argument("--limit-root", action="store_true", help="limit the root joint's rotation too (default: free)")
+    fs.add_argument("--executor", default="local", help="local (process pool) or dask://HOST:PORT")
+    fs.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores; 1: no pool)")
+    fs.add_argument("--seed", type=int, default=0)
+    take_format(fs)
+    common(fs)
+    fs.set_defaults(func=cmd_fit_skeleton)
+
+    rp = sub.add_parser("report", help="which joints of takes leave their learned limits, where and by how much")
+    rp.add_argument("model", metavar="SKELETON", help="a model from fit-skeleton")
+    rp.add_argument("takes", nargs="+", metavar="TAKE")
+    rp.add_argument("--json", action="store_true",
+                    help='print one JSON object: {"frames": int, "files": [str], "ranking": [NAME, ...] (by invalid '
+                    'share, highest first), "joints": {NAME: {"status", "frames", "invalid_frames", '
+                    '"invalid_fraction", "worst": {"file", "frame", "outside_deg"} or null, "runs": [[file_index, '
+                    'first_frame, last_frame], ...]}}}; frames count from 0 in each file, last_frame inclusive')
+    rp.add_argument("--html", default=None, metavar="OUT.html", help="also write a page with the ranking, timelines "
+                    "and sphere plots")
+    rp.add_argument("--fail-above", type=float, default=None, metavar="FRACTION",
+                    help="exit 1 when a joint's invalid share exceeds FRACTION (for pipelines)")
+    rp.add_argument("--top", type=int, default=20, help="joints listed in the text output (default 20)")
+    take_format(rp)
+    common(rp)
+    rp.set_defaults(func=cmd_report)
+
+    cl = sub.add_parser("clean", help="write a take with every invalid rotation corrected onto the learned limits")
+    cl.add_argument("model", metavar="SKELETON", help="a model from fit-skeleton")
+    cl.add_argument("input", metavar="IN", help="the take (.bvh or DeepMimic clip)")
+    cl.add_argument("-o", "--output", required=True, help="the cleaned take, in the input's format")
+    cl.add_argument("--joints", action="append", default=None, metavar="GLOB",
+                    help="clean only these joints (repeatable; default every limited joint)")
+    cl.add_argument("--blend", type=float, default=DEFAULT_BLEND, metavar="SECONDS",
+                    help="fade each correction in and out over this many seconds around each invalid run "
+                    f"(default {DEFAULT_BLEND:g}: without it a corrected joint can turn several times faster than it ever does "
+                    "in the take; 0 changes only the invalid frames)")
+    cl.add_argument("--report", default=None, metavar="R.json",
+                    help="write the report of the input, with each joint's changed_runs")
+    take_format(cl)
+    common(cl)
+    cl.set_defaults(func=cmd_clean)
+
+    es = sub.add_parser("evaluate-skeleton", help="false flags and detection of impossible poses on the shared takes, "
+                        "against engine-style limits")
+    es.add_argument("--data", required=True, metavar="FOLDER", help="folder holding mocap/iclone-cmu, mocap/cmu, "
+                    "mocap/deepmimic, mocap/bvh-python")
+    es.add_argument("--out", default="skeleton-results", help="output folder (skeleton-eval.json, .md, figures)")
+    es.add_argument("--quick", action="store_true", help="a small run with the same code paths (CI)")
+    es.add_argument("--seed", type=int, default=0)
+    common(es)
+    es.set_defaults(func=cmd_evaluate_skeleton)
+
+    dm = sub.add_parser("demo", help="the whole-take workflow (fit-skeleton, report, clean) on the bundled take")
+    dm.add_argument("--out", default="demo-output", help="folder for the model, takes and report (default demo-output)")
+    dm.set_defaults(func=cmd_demo)
     return p
 
 
@@ -606,6 +870,7 @@ OUTPUT_FORMATS = {
     "fit-motion": (".json", "a model file (JSON)"),
     "correct": (".csv", "CSV (columns qx,qy,qz,qw,file,frame,...)"),
     "plot": (".png", "a PNG image"),
+    "fit-skeleton": (".json", "a skeleton model (JSON)"),
 }
 
 

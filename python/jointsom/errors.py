@@ -20,6 +20,7 @@ __all__ = [
     "NumericalError",
     "NotFittedError",
     "MissingDependencyError",
+    "RigMismatchError",
     "NonUnitQuaternionWarning",
 ]
 
@@ -113,3 +114,9 @@ class JointMismatchError(ValueError):
         super().__init__(message)
         self.model_joint = model_joint
         self.joint = joint
+
+
+class RigMismatchError(ValueError):
+    """A take whose rig (joint names and order, parents, channels, offsets)
+    differs from the skeleton model's, or takes of different rigs fitted
+    together: the message names the first difference."""

@@ -207,8 +207,9 @@ def _cell(v):
 # -- model files ----------------------------------------------------------------------
 
 #: The kinds of model a file may hold (its ``model`` field); schema
-#: version 1 files hold the first only.
-MODEL_KINDS = ("QuaternionSOM", "LearnedConstraint")
+#: version 1 files hold the first only. (A whole rig is a skeleton file of
+#: its own: :class:`jointsom.skeleton.SkeletonConstraint`.)
+MODEL_KINDS = ("QuaternionSOM", "LearnedConstraint", "HingeConstraint", "SwingTwistLimit", "EulerBoxLimit")
 #: The class that reads each kind, filled in by :func:`register_model`.
 _MODEL_CLASSES: dict[str, type] = {}
 

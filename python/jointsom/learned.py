@@ -258,7 +258,11 @@ class LearnedConstraint(BaseEstimator):
         trained on and held out, or the estimate is far too optimistic).
         Each part is held out in turn from a map refitted with the same
         parameters on the rest; its ``hull_distance / h`` values are pooled
-        and ``margin`` is their ``recall`` quantile. The refits use seeds
+        and ``margin`` is their ``recall`` quantile. Held-out rows farther
+        than ``locality_`` from every sample of the refit are outside at any
+        margin; when more than ``1 - recall`` of them are, the margin is
+        the one that accepts all the rest, and ``calibration_`` records the
+        share accepted as ``"recall_reached"``. The refits use seeds
         derived from ``random_state``. Results are in ``calibration_``.
         """
         self._fitted()
@@ -299,7 +303,16 @@ class LearnedConstraint(BaseEstimator):
                                             "is undefined; fit with min_spacing > 0 (the default drops repeats).")
             scores.append(part.hull_distance(self.samples_[held]) / h)
         s = np.concatenate(scores)
-        self.margin = float(np.quantile(s, recall, method="higher"))
+        margin = float(np.quantile(s, recall, method="higher"))
+        beyond = None
+        if not np.isfinite(margin):
+            # Held-out rows beyond every local hull's reach (``locality_``)
+            # are outside at any margin: take the margin that accepts all
+            # the others, and record the share it does accept.
+            finite = s[np.isfinite(s)]
+            margin = float(finite.max()) if len(finite) else 0.0
+            beyond = float(np.mean(s <= margin))
+        self.margin = margin
         self.calibration_ = {
             "recall": recall,
             "parts": len(scores),
@@ -308,6 +321,8 @@ class LearnedConstraint(BaseEstimator):
             "margin_deg": float(np.degrees(self.margin * self.h_)),
             "held_out": int(len(s)),
         }
+        if beyond is not None:
+            self.calibration_["recall_reached"] = beyond
         self._fitted()
         return self
 

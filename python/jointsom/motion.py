@@ -9,13 +9,17 @@ degrees=True)``), relative to the parent joint. The limb's rest axis of a
 joint is its child bone's direction in the joint's frame, from the offsets.
 
 The parser is strict: a malformed file raises :class:`MotionFileError`
-with the line number.
+with the line number. A :class:`BvhMotion` keeps the file's text, so that
+:meth:`BvhMotion.write` gives back the file byte for byte, with only the
+tokens that :meth:`BvhMotion.set_local_quaternions` changed rewritten.
 """
 
 from __future__ import annotations
 
+import copy as _copy
 import difflib
 import json
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,13 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from . import _core
+from ._validation import as_quats
 from .errors import MotionFileError, RestAxisWarning, UnknownJointError
-from .io import read_quaternions
+from .io import atomic_write, read_quaternions
 
 __all__ = [
     "MotionFileError", "UnknownJointError", "BvhJoint", "BvhMotion", "read_bvh", "read_deepmimic",
     "DEEPMIMIC_JOINTS", "DEEPMIMIC_REST_AXES", "JointTrack", "load_joint", "MOTION_FORMATS", "infer_format",
-    "joint_names",
+    "joint_names", "hierarchy_difference",
 ]
 
 
@@ -50,16 +55,44 @@ class BvhJoint:
 
 @dataclass
 class BvhMotion:
-    """A parsed BVH file: joints in file order and the frames."""
+    """A parsed BVH file: joints in file order, the frames, and the text
+    they were read from.
+
+    ``frames`` is ``(n_frames, n_channels)``, one column per channel in
+    file order (degrees for rotations), and read-only: change rotations
+    with :meth:`set_local_quaternions`, which records the cells it changes
+    so that :meth:`write` rewrites those tokens and no others.
+    """
 
     path: Path
     joints: list[BvhJoint]
     frame_time: float
     frames: np.ndarray  # (n_frames, n_channels), degrees for rotations
+    #: The file's text up to and including the ``Frame Time:`` line.
+    _header: str | None = field(default=None, repr=False, compare=False)
+    #: Every line after it, each with its line ending (blank ones too).
+    _body: list[str] = field(default_factory=list, repr=False, compare=False)
+    #: Frame -> index into ``_body`` of the line that holds its row.
+    _row_line: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: (n_frames, n_channels) cells set to a new value, or None before the first.
+    _changed: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def joint_names(self) -> list[str]:
         return [j.name for j in self.joints]
+
+    @property
+    def n_frames(self) -> int:
+        return int(len(self.frames))
+
+    def rotation_order(self, name: str) -> str:
+        """The joint's rotation channels in file order as axes, e.g.
+        ``"ZYX"`` for ``Zrotation Yrotation Xrotation``; ``""`` if it has none."""
+        return "".join(c[0] for c in self.joint(name).channels if c in _AXES)
+
+    def has_position(self, name: str) -> bool:
+        """Whether the joint has position channels (a root, usually)."""
+        return any(c in _POSITIONS for c in self.joint(name).channels)
 
     def joint(self, name: str) -> BvhJoint:
         for j in self.joints:
@@ -88,6 +121,145 @@ class BvhMotion:
             step[:, 3] = np.cos(half)
             q = _core.quat_multiply(np.ascontiguousarray(q), step)
         return q
+
+    def set_local_quaternions(self, name: str, q, frames=None, *, scalar_first: bool = False) -> None:
+        """Set the joint's rotation on ``frames`` to ``q``, as Euler angles
+        in its own channels.
+
+        The angles are the ones :meth:`local_quaternions` composes back into
+        ``q`` (intrinsic, channels in file order). Of the triples that give
+        the same rotation (the two solutions of a three-axis sequence, and
+        any multiple of 360 degrees per channel) each frame gets the one
+        nearest to its current angles, so a corrected run has no 360-degree
+        jumps and stays continuous with the frames around it. At gimbal
+        lock (the middle angle within 1e-10 rad of it), where only the sum
+        or difference of the first and third angles is defined, they are
+        split nearest to the current ones. A little off the lock Euler
+        angles are ill-conditioned: a small change of rotation can need a
+        large change of the first and third angles, and the exact ones are
+        set.
+
+        One rotation channel: the angle of ``q``'s twist about that axis
+        (swing-twist decomposition), the nearest rotation the joint can
+        take. Two: the nearest rotation the pair can give (exact when
+        ``q`` is one of them).
+
+        Each angle is stored as the float its written text reads back to
+        (see :meth:`write`), so :meth:`local_quaternions` then returns
+        exactly what a reader of the written file gets. An angle within
+        1e-10 degrees of the current one (round-off: setting a joint to its
+        own rotations) keeps the current value and its text.
+
+        Parameters
+        ----------
+        name : str
+            The joint.
+        q : array_like, shape (len(frames), 4), or Rotation
+            Unit quaternions, **scalar-last** ``(x, y, z, w)`` (scipy's
+            order; ``scalar_first=True`` for ``(w, x, y, z)``).
+        frames : array_like of int, optional
+            Distinct frame indices in ``[0, n_frames)``; all frames when
+            omitted. Empty: nothing changes.
+
+        Raises
+        ------
+        MotionFileError
+            The joint has no rotation channels, or a sequence other than
+            one axis, two different axes, or three with no axis twice in a
+            row (``ZYX``, ``ZXZ``).
+        InvalidQuaternionError
+            Malformed quaternions (see :func:`jointsom.as_quats`).
+        ValueError
+            ``frames`` not distinct frame indices, or not as many as ``q``.
+        """
+        j = self.joint(name)
+        n = self.n_frames
+        if frames is None:
+            idx = np.arange(n)
+        else:
+            idx = np.asarray(frames)
+            if idx.ndim != 1 or (idx.size and (idx.dtype.kind not in "iu")):
+                raise ValueError(f"Expected frames as a 1-D array of frame indices (integers), got dtype {idx.dtype} "
+                                 f"and shape {idx.shape}.")
+            idx = idx.astype(np.intp)
+            if idx.size and (idx.min() < 0 or idx.max() >= n):
+                bad = int(idx[(idx < 0) | (idx >= n)][0])
+                raise ValueError(f"frame {bad} is out of range: {self.path} has {n} frames (indices 0 to {n - 1}).")
+            if len(np.unique(idx)) != len(idx):
+                raise ValueError("frames holds an index twice; expected distinct frame indices, one per row of q.")
+        if not len(idx):
+            return
+        rot = [(i, c) for i, c in enumerate(j.channels) if c in _AXES]
+        axes = [_AXES[c] for _, c in rot]
+        _check_sequence(self.path, j, axes)
+        q, _ = as_quats(q, scalar_first=scalar_first, name="q")
+        if len(q) != len(idx):
+            raise ValueError(f"Expected one quaternion per frame: {len(idx)} frames but q has {len(q)} rows.")
+        cols = np.array([j.first_channel + i for i, _ in rot])
+        current = self.frames[np.ix_(idx, cols)]
+        new = _euler_nearest(q, axes, current)
+        # Angles within _KEEP_DEG of the current ones are the current ones
+        # plus round-off: they keep their value and their text.
+        rows, k = np.nonzero(np.abs(new - current) > _KEEP_DEG)
+        if not len(rows):
+            return
+        values = np.array([float(_angle_text(v)) for v in new[rows, k].tolist()])
+        moved = values != current[rows, k]  # the text's precision can round back to the current value
+        rows, k, values = rows[moved], k[moved], values[moved]
+        if not len(rows):
+            return
+        frames_w = self.frames
+        frames_w.flags.writeable = True
+        try:
+            frames_w[idx[rows], cols[k]] = values
+        finally:
+            frames_w.flags.writeable = False
+        if self._changed is None:
+            self._changed = np.zeros(self.frames.shape, dtype=bool)
+        self._changed[idx[rows], cols[k]] = True
+
+    def write(self, path) -> None:
+        """Write the BVH file, atomically (:func:`jointsom.io.atomic_write`).
+
+        Everything is the text as read, byte for byte (line endings,
+        white space, number formats, blank lines), except the tokens that
+        :meth:`set_local_quaternions` changed: within such a row every other
+        token and all white space stay as they were. A changed angle is
+        written with 12 significant digits, trailing zeros kept
+        (``'%#.12g'``), or in fixed point with 12 decimals where that would
+        need an exponent (below 1e-4 in magnitude): the rounding, under
+        5e-10 degrees for angles below 1000, is far below what motion
+        capture resolves, and no exponent meets a reader that only knows
+        plain decimals. The in-memory frames hold what the text reads back to.
+
+        Raises
+        ------
+        ValueError
+            A motion that was not read from a file (it has no text to keep).
+        """
+        if self._header is None or self._row_line is None:
+            raise ValueError("This BvhMotion was not read from a file (read_bvh), so there is no text to write back.")
+        body = self._body
+        changed_rows = {} if self._changed is None else {
+            int(r): np.flatnonzero(self._changed[r]) for r in np.flatnonzero(self._changed.any(axis=1))}
+        out = list(body)
+        for r, cols in changed_rows.items():
+            li = int(self._row_line[r])
+            out[li] = _replace_tokens(body[li], cols, [_angle_text(v) for v in self.frames[r, cols].tolist()])
+        with atomic_write(path, "w", encoding="utf-8", newline="") as f:
+            f.write(self._header)
+            f.writelines(out)
+
+    def copy(self) -> "BvhMotion":
+        """A deep copy sharing nothing mutable: clean the copy, keep the original."""
+        frames = self.frames.copy()
+        frames.flags.writeable = False
+        return BvhMotion(
+            path=self.path, joints=_copy.deepcopy(self.joints), frame_time=self.frame_time, frames=frames,
+            _header=self._header, _body=list(self._body),
+            _row_line=None if self._row_line is None else self._row_line.copy(),
+            _changed=None if self._changed is None else self._changed.copy(),
+        )
 
     def rest_axis(self, name: str) -> np.ndarray:
         """The bone's direction in the joint's frame, normalised: towards
@@ -191,6 +363,147 @@ class RestAxis:
     alternatives: list[str]
 
 
+# -- Euler angles from quaternions, nearest to the recorded ones -------------------------
+
+#: A new angle this close (degrees) to the current one keeps the current
+#: value and text: the Euler round-off is about 1e-13 degrees.
+_KEEP_DEG = 1e-10
+#: Within this many radians of gimbal lock the first and third angles are
+#: split nearest to the current ones; the rotation moves by at most twice
+#: this distance.
+_LOCK_TOL = 1e-10
+
+
+def _check_sequence(path, joint: BvhJoint, axes: list[int]) -> None:
+    """The rotation channel sequences set_local_quaternions can invert."""
+    if not axes:
+        raise MotionFileError(f"{path}: joint {joint.name!r} has no rotation channels (channels: "
+                              f"{' '.join(joint.channels) or 'none'}); it cannot be given a rotation.")
+    if len(axes) > 3 or any(a == b for a, b in zip(axes, axes[1:])):
+        rotations = " ".join(c for c in joint.channels if c in _AXES)
+        raise MotionFileError(
+            f"{path}: joint {joint.name!r} has rotation channels {rotations}: an axis twice in a row or more than "
+            "three rotations, which no unique angles invert. Expected one axis, two different axes, or three with "
+            "no axis repeated back to back (such as ZYX or ZXZ)."
+        )
+
+
+def _wrap_near(angle: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``angle`` plus the multiple of 360 that brings it nearest to ``ref`` (degrees)."""
+    return angle + 360.0 * np.round((ref - angle) / 360.0)
+
+
+def _euler_nearest(q: np.ndarray, axes: list[int], current: np.ndarray) -> np.ndarray:
+    """Angles in degrees, shape (n, len(axes)), whose intrinsic composition
+    about ``axes`` (0 = x, 1 = y, 2 = z) is ``q`` (the nearest such rotation
+    for one or two axes), each row nearest to ``current``'s."""
+    if len(axes) == 1:
+        e = (float(axes[0] == 0), float(axes[0] == 1), float(axes[0] == 2))
+        twist = np.degrees(np.asarray(_core.quat_twist_angle(q, e)))
+        return _wrap_near(twist, current[:, 0])[:, None]
+    if len(axes) == 2:
+        return _two_axes(q, axes, current)
+    return _three_axes(q, axes, current)
+
+
+def _levi_civita(i: int, j: int, k: int) -> int:
+    return (i - j) * (j - k) * (k - i) // 2
+
+
+def _two_axes(q, axes, current):
+    """q_a(alpha) q_b(beta) nearest to q. With p = q_a(alpha)^-1 q, the best
+    beta is p's twist about b and |<q, q_a q_b>|^2 = p_w^2 + p_b^2, a
+    quadratic form in (cos, sin)(alpha / 2) whose top eigenvector gives
+    alpha in closed form."""
+    a, b = axes
+    c = 3 - a - b
+    eps = _levi_civita(a, b, c)
+    w, qa, qb, qc = q[:, 3], q[:, a], q[:, b], eps * q[:, c]
+    p_ = w * w + qb * qb
+    q_ = qa * qa + qc * qc
+    r_ = w * qa + qb * qc
+    alpha = np.arctan2(2 * r_, p_ - q_)
+    # Every alpha is as near (a degenerate form): keep the current one.
+    flat = np.hypot(2 * r_, p_ - q_) <= 1e-12 * (p_ + q_)
+    alpha = np.where(flat, np.radians(current[:, 0]), alpha)
+    ch, sh = np.cos(alpha / 2), np.sin(alpha / 2)
+    beta = 2 * np.arctan2(ch * qb + sh * qc, ch * w + sh * qa)
+    out = np.degrees(np.column_stack([alpha, beta]))
+    return _wrap_near(out, current)
+
+
+def _three_axes(q, axes, current):
+    """The quaternion method of Bernardes and Viollet (PLoS ONE 17(11),
+    2022), as scipy's ``as_euler`` uses it, for the intrinsic sequence
+    ``axes``; then the nearer of the two solutions, per channel the nearest
+    turn, and at gimbal lock the nearest split."""
+    i, j, k = axes[::-1]  # intrinsic i-j-k is extrinsic k-j-i
+    symmetric = i == k
+    if symmetric:
+        k = 3 - i - j
+    sign = _levi_civita(i, j, k)
+    w = q[:, 3]
+    if symmetric:
+        a, b, c, d = w, q[:, i], q[:, j], q[:, k] * sign
+    else:
+        a, b, c, d = w - q[:, j], q[:, i] + q[:, k] * sign, q[:, j] + w, q[:, k] * sign - q[:, i]
+    mid = 2 * np.arctan2(np.hypot(c, d), np.hypot(a, b))  # in [0, pi]
+    half_sum, half_diff = np.arctan2(b, a), np.arctan2(d, c)
+    first, third = half_sum + half_diff, half_sum - half_diff  # intrinsic order
+    lock_sum = mid <= _LOCK_TOL  # c = d = 0: only half_sum is defined
+    lock_diff = np.pi - mid <= _LOCK_TOL  # a = b = 0: only half_diff is defined
+    if not symmetric:
+        first = first * sign
+        mid = mid - np.pi / 2
+    one = np.degrees(np.column_stack([first, mid, third]))
+    # The other solution: (first + 180, 180 - mid, third + 180) for three
+    # different axes, (first + 180, -mid, third + 180) for a sequence like ZXZ.
+    two = one + [180.0, 0.0, 180.0]
+    two[:, 1] = (180.0 - one[:, 1]) if not symmetric else -one[:, 1]
+    one, two = _wrap_near(one, current), _wrap_near(two, current)
+    d1 = ((one - current) ** 2).sum(axis=1)
+    d2 = ((two - current) ** 2).sum(axis=1)
+    out = np.where((d2 < d1)[:, None], two, one)
+    lock = lock_sum | lock_diff
+    if lock.any():
+        # At the lock the rotation is R_first(f + s t) R_mid: only f + s t is
+        # defined (mod 360), with s = e_first . (R_mid e_third) = +-1. Move
+        # the current (f, t) along that line to the nearest solution.
+        s_sym = 1.0 if symmetric else float(sign)
+        s = np.where(lock_sum, s_sym, -s_sym)[lock]
+        f, t = out[lock, 0], out[lock, 2]
+        cf, ct = current[lock, 0], current[lock, 2]
+        gap = (f + s * t) - (cf + s * ct)
+        gap = gap - 360.0 * np.round(gap / 360.0)
+        out[lock, 0] = cf + gap / 2
+        out[lock, 2] = ct + s * gap / 2
+    return out
+
+
+def _angle_text(v: float) -> str:
+    """How a changed angle is written: 12 significant digits, trailing
+    zeros kept (so every changed number shows at least 10), in fixed point
+    with 12 decimals where ``%g`` would use an exponent (BVH readers
+    expect plain decimals; 1e-12 degrees is far below any use)."""
+    t = "%#.12g" % v
+    if "e" in t:
+        t = "%.12f" % v
+    return t
+
+
+_TOKEN_SPLIT = re.compile(r"(\s+)")
+
+
+def _replace_tokens(line: str, cols, texts) -> str:
+    """``line`` with its whitespace-separated tokens number ``cols``
+    replaced by ``texts``; the white space between them kept as it is."""
+    pieces = _TOKEN_SPLIT.split(line)  # token, space, token, ... (a leading '' before leading space)
+    first = 2 if pieces and pieces[0] == "" else 0
+    for c, t in zip(cols, texts):
+        pieces[first + 2 * int(c)] = t
+    return "".join(pieces)
+
+
 #: Joint lists up to this long are printed in full in an unknown-joint error.
 _LIST_MAX = 12
 
@@ -242,7 +555,9 @@ def _read_text(path, what: str = "a motion file") -> str:
 class _Lines:
     def __init__(self, path, what):
         self.path = path
-        self.lines = _read_text(path, what).splitlines()
+        # Kept with their endings, so that the text can be written back as
+        # read; ``split()`` and ``strip()`` see the same tokens either way.
+        self.lines = _read_text(path, what).splitlines(keepends=True)
         self.i = 0
 
     def error(self, msg, line=None):
@@ -371,17 +686,27 @@ def read_bvh(path) -> BvhMotion:
     if t[:2] != ["Frame", "Time:"] or len(t) != 3 or not _is_number(t[2]):
         raise lines.error("expected 'Frame Time: SECONDS'")
     frame_time = float(t[2])
-    first_frame = None
-    frames = np.empty((n_frames, n_channels))
-    for f in range(n_frames):
-        try:
-            toks = lines.next_tokens(f"frame {f + 1} of {n_frames}")
-        except MotionFileError:
-            raise lines.error(f"the file ends early (truncated): the header (line {count_line}) says Frames: "
-                              f"{n_frames} but only {f} frame rows follow; the file was cut short or the count is "
-                              f"wrong", len(lines.lines)) from None
-        frames[f] = _floats(lines, toks, n_channels, f"frame {f + 1} ({n_channels} channels)")
-        first_frame = first_frame or lines.i
+    start = lines.i
+    body = lines.lines[start:]
+    fast = _rows_at_once(body, n_frames, n_channels)
+    if fast is not None:
+        frames, row_line = fast
+        lines.i = len(lines.lines)
+    else:
+        # Row by row: slower, but it says which line is wrong and why.
+        first_frame = None
+        frames = np.empty((n_frames, n_channels))
+        row_line = np.empty(n_frames, dtype=np.intp)
+        for f in range(n_frames):
+            try:
+                toks = lines.next_tokens(f"frame {f + 1} of {n_frames}")
+            except MotionFileError:
+                raise lines.error(f"the file ends early (truncated): the header (line {count_line}) says Frames: "
+                                  f"{n_frames} but only {f} frame rows follow; the file was cut short or the count "
+                                  f"is wrong", len(lines.lines)) from None
+            frames[f] = _floats(lines, toks, n_channels, f"frame {f + 1} ({n_channels} channels)")
+            row_line[f] = lines.i - 1 - start
+            first_frame = first_frame or lines.i
     rest = [(i + 1, line.split()) for i, line in enumerate(lines.lines[lines.i:], start=lines.i) if line.strip()]
     if rest:
         rows = all(len(t) == n_channels and all(map(_is_number, t)) for _, t in rest)
@@ -394,7 +719,118 @@ def read_bvh(path) -> BvhMotion:
     if not np.isfinite(frames).all():
         r = int(np.flatnonzero(~np.isfinite(frames).all(axis=1))[0])
         raise MotionFileError(f"{path}: frame {r + 1} holds a non-finite value.")
-    return BvhMotion(path=path, joints=joints, frame_time=frame_time, frames=frames)
+    frames.flags.writeable = False
+    return BvhMotion(path=path, joints=joints, frame_time=frame_time, frames=frames,
+                     _header="".join(lines.lines[:start]), _body=body, _row_line=row_line)
+
+
+def _rows_at_once(body: list[str], n_frames: int, n_channels: int):
+    """``(frames, row line of each frame)`` when the lines after ``Frame
+    Time:`` are exactly ``n_frames`` rows of ``n_channels`` numbers (blank
+    lines aside), else None (the row-by-row reader then finds the error).
+
+    numpy's text reader converts as ``float()`` does (correctly rounded)
+    and accepts a subset of what it accepts (no ``1_000``, no non-ASCII
+    digits): a file it refuses takes the row-by-row path, which gives the
+    same numbers or the same error as before.
+    """
+    if n_frames == 0 or n_channels == 0:
+        return None
+    row_line = [k for k, line in enumerate(body) if not line.isspace()]
+    if len(row_line) != n_frames:
+        return None
+    rows = body if len(row_line) == len(body) else [body[k] for k in row_line]
+    try:
+        # No comment character: a '#' is not a number in a BVH row.
+        frames = np.loadtxt(rows, dtype=np.float64, comments=None, ndmin=2)
+    except ValueError:
+        return None
+    if frames.shape != (n_frames, n_channels):
+        return None
+    return np.ascontiguousarray(frames), np.asarray(row_line, dtype=np.intp)
+
+
+def hierarchy_difference(a, b, *, labels: tuple[str, str] = ("a", "b")) -> str | None:
+    """None when ``a`` and ``b`` have the same rig, else one sentence naming
+    the first difference.
+
+    The same rig: the same joint names in the same order, the same
+    parents, the same channels in the same order, and offsets (and End
+    Sites, where both sides have them) equal to within 1e-6 of the largest
+    offset of either. Joints are numbered from 0 in file order, as
+    ``BvhJoint.parent`` numbers them.
+
+    Parameters
+    ----------
+    a, b : BvhMotion or any object with ``.joints``
+        Each joint has ``.name``, ``.parent`` (index of the parent joint,
+        or None for a root; a parent's name is accepted too), ``.offset``
+        (three numbers) and ``.channels`` (channel names); ``.end_site`` is
+        compared when both have it. A stored model's rig description works.
+    labels : (str, str)
+        How the sentence names ``a`` and ``b`` (``("the model", "take.bvh")``).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as J
+    >>> def rig(*names):
+    ...     return J(joints=[J(name=n, parent=None if i == 0 else i - 1, offset=(0, -i, 0), channels=["Xrotation"])
+    ...                      for i, n in enumerate(names)])
+    >>> hierarchy_difference(rig("Hip", "Thigh", "Calf"), rig("Hip", "Thigh", "Calf")) is None
+    True
+    >>> hierarchy_difference(rig("Hip", "Thigh", "Calf"), rig("Hip", "Thigh", "Knee"))
+    "joint 2 is 'Calf' in a but 'Knee' in b"
+    """
+    la, lb = labels
+    ja, jb = list(a.joints), list(b.joints)
+
+    def parent_name(joints, j):
+        p = j.parent
+        if p is None:
+            return None
+        if isinstance(p, str):
+            return p
+        return joints[int(p)].name if 0 <= int(p) < len(joints) else f"#{int(p)}"
+
+    def vec(v):
+        return None if v is None else np.asarray(v, dtype=np.float64).reshape(-1)
+
+    def shown(v):
+        return "none" if v is None else repr([float(x) for x in v])
+
+    sites = [(vec(getattr(x, "end_site", None)), vec(getattr(y, "end_site", None)))
+             for x, y in zip(ja, jb) if hasattr(x, "end_site") and hasattr(y, "end_site")]
+    sizes = [float(np.abs(vec(j.offset)).max(initial=0.0)) for j in ja + jb]
+    sizes += [float(np.abs(v).max(initial=0.0)) for pair in sites for v in pair if v is not None]
+    tol = 1e-6 * max(sizes, default=0.0)
+
+    def differ(u, v):
+        return u.shape != v.shape or bool(np.abs(u - v).max(initial=0.0) > tol)
+
+    for i, (x, y) in enumerate(zip(ja, jb)):
+        if x.name != y.name:
+            return f"joint {i} is {x.name!r} in {la} but {y.name!r} in {lb}"
+        px, py = parent_name(ja, x), parent_name(jb, y)
+        if px != py:
+            px, py = (("no parent (a root)" if p is None else f"parent {p!r}") for p in (px, py))
+            return f"joint {x.name!r} has {px} in {la} but {py} in {lb}"
+        cx, cy = list(x.channels), list(y.channels)
+        if cx != cy:
+            return (f"joint {x.name!r} has channels {' '.join(cx) or '(none)'} in {la} but "
+                    f"{' '.join(cy) or '(none)'} in {lb}")
+        ox, oy = vec(x.offset), vec(y.offset)
+        if differ(ox, oy):
+            return f"joint {x.name!r} has offset {shown(ox)} in {la} but {shown(oy)} in {lb}"
+        if hasattr(x, "end_site") and hasattr(y, "end_site"):
+            ex, ey = vec(x.end_site), vec(y.end_site)
+            if (ex is None) != (ey is None) or (ex is not None and differ(ex, ey)):
+                return f"joint {x.name!r} has End Site {shown(ex)} in {la} but {shown(ey)} in {lb}"
+    if len(ja) != len(jb):
+        longer, label = (ja, la) if len(ja) > len(jb) else (jb, lb)
+        extra = longer[min(len(ja), len(jb))]
+        return (f"{la} has {len(ja)} joints but {lb} has {len(jb)}: joint {min(len(ja), len(jb))} "
+                f"({extra.name!r}) is only in {label}")
+    return None
 
 
 #: DeepMimic humanoid3d frame layout: joint -> first column of its (w, x, y, z) quaternion.

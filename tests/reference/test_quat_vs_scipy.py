@@ -139,3 +139,20 @@ def test_double_cover_property(q):
     v = np.array([0.3, -0.5, 0.8])
     np.testing.assert_allclose(js.rotate(q, v), js.rotate(-q, v), atol=1e-13)
     assert js.angle_between(q, -q) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_core_log_and_exp_maps_match_scipy_rotvec():
+    from jointsom import _core
+
+    rng = np.random.default_rng(11)
+    q = rng.standard_normal((2000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    mu = q[0]
+    t = _core.quat_log_at(tuple(mu), q)
+    want = (Rotation.from_quat(mu).inv() * Rotation.from_quat(q)).as_rotvec()
+    assert np.allclose(t, want, atol=1e-12)
+    assert np.linalg.norm(t, axis=1).max() <= np.pi + 1e-12  # the sign nearest mu: the shorter way round
+    back = _core.quat_exp_at(tuple(mu), t)
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", back, q)), 1.0, atol=1e-12)
+    with pytest.raises(js.InvalidQuaternionError, match="p: expected a unit quaternion"):
+        _core.quat_log_at((0.0, 0.0, 0.0, 2.0), q)

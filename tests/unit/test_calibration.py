@@ -120,3 +120,19 @@ def test_explicit_groups_of_unequal_size_are_each_held_out(trajectory):
     scores, _ = _held_out_scores(q, labels, seed=3000)
     assert lc.margin in scores
     assert 0.9 <= np.mean(scores <= lc.margin) <= 0.9 + 2 / N
+
+
+def test_held_out_parts_beyond_every_hull_give_the_margin_that_accepts_the_rest():
+    # Two takes of a few frames each that share no pose, on a large map:
+    # most held-out rows find no sample near their winning node, so no
+    # margin accepts them (hull distance infinite). The margin is then the
+    # one that accepts the others, and the share accepted is recorded.
+    turn = [0.0, 0.0, np.sin(np.radians(60)), np.cos(np.radians(60))]
+    q = np.concatenate([js.sample_cone(6, 3, rng=1), js.multiply(turn, js.sample_cone(6, 3, rng=2))])
+    lc = js.LearnedConstraint(30, 30, random_state=0).fit(q)
+    held = [js.LearnedConstraint(30, 30, random_state=0).fit(q[g]).hull_distance(q[~g])
+            for g in (np.arange(12) < 6, np.arange(12) >= 6)]
+    assert not np.isfinite(np.concatenate(held)).all()  # the case is exercised
+    lc.calibrate(0.99, groups=np.repeat([0, 1], 6))
+    cal = lc.calibration_
+    assert np.isfinite(lc.margin) and 0 <= cal["recall_reached"] < 0.99

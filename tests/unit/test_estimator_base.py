@@ -123,7 +123,7 @@ def test_from_dict_names_the_broken_field_with_its_prefix(fitted):
 
 
 def test_save_model_refuses_an_object_that_is_not_a_model(tmp_path):
-    with pytest.raises(TypeError, match="save_model writes QuaternionSOM or LearnedConstraint models, got ConeConstraint"):
+    with pytest.raises(TypeError, match="save_model writes QuaternionSOM or LearnedConstraint or .* models, got ConeConstraint"):
         js.save_model(js.ConeConstraint(60), tmp_path / "c.json")
     assert list(tmp_path.iterdir()) == []
 

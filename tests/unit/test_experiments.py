@@ -98,49 +98,6 @@ def test_resume_recomputes_only_what_is_missing_and_repairs_a_torn_line(tmp_path
     assert (part / "results.csv").read_bytes() == before
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def dask_cluster():
-    pytest.importorskip("distributed")
-    port = _free_port()
-    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
-    sched = subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(port),
-         "--no-dashboard", "--no-show"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    worker = subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}", "--nworkers", "1",
-         "--nthreads", "2", "--no-dashboard", "--host", "127.0.0.1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    try:
-        from distributed import Client
-
-        deadline = time.time() + 300  # a guard against a hang, not a speed check
-        while True:
-            try:
-                with Client(f"tcp://127.0.0.1:{port}", timeout="2s") as c:
-                    if c.scheduler_info()["workers"]:
-                        break
-            except OSError:
-                pass
-            if time.time() > deadline:
-                raise RuntimeError("Dask scheduler/worker did not come up on loopback")
-            time.sleep(0.5)
-        yield port
-    finally:
-        for p in (worker, sched):
-            p.terminate()
-        for p in (worker, sched):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
-
 def test_dask_executor_runs_the_same_sweep(tmp_path, dask_cluster):
     local, remote = tmp_path / "local", tmp_path / "dask"
     ex.sweep(["fig2c"], reps=2, out=local, workers=1, grid_fn=tiny_grid)

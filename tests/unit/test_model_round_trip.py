@@ -40,9 +40,17 @@ _NOT_STORED = {"progress": False}
 #: the last fit (a loaded map has ``training_winners_`` None, no ``changed_last_``).
 _SOM_NOT_STORED = {"changed_last_", "training_winners_"}
 
+#: The engine-style limits: a non-default value for every parameter.
+_SWING_VALUES = {"axis": (0.0, 1.0, 0.0), "shape": "cone", "margin": 2.5, "recall": 0.95}
+_EULER_VALUES = {"order": "XZY", "margin": 1.5}
+_HINGE_VALUES = {"axis": (0.0, 1.0, 0.0), "margin": 2.5, "off_axis_tol": 0.5}
+
 _KINDS = {
     "QuaternionSOM": (js.QuaternionSOM, _SOM_VALUES),
     "LearnedConstraint": (js.LearnedConstraint, _LEARNED_VALUES),
+    "SwingTwistLimit": (js.SwingTwistLimit, _SWING_VALUES),
+    "EulerBoxLimit": (js.EulerBoxLimit, _EULER_VALUES),
+    "HingeConstraint": (js.HingeConstraint, _HINGE_VALUES),
 }
 
 
@@ -186,3 +194,22 @@ def test_learned_constraint_round_trips_every_parameter_state_and_answer(tmp_pat
         _same_bits(want[name], got[name], name)
     # The answers depend on the stored margin: at the default they differ.
     assert (back.set_params(margin=0.5).is_valid(query) != want["is_valid"]).any()
+
+
+@pytest.mark.parametrize("kind", ["SwingTwistLimit", "EulerBoxLimit", "HingeConstraint"])
+def test_engine_limits_round_trip_every_parameter_and_answer(tmp_path, data, kind):
+    train, query = data
+    cls, values = _KINDS[kind]
+    model = cls(**values).fit(train)
+    back = _round_trip(tmp_path, model, {"files": ["a.bvh"], "joint": "LeftArm"})
+    _check_params(model, back, values)
+    # The files hold the limits, not the training rows (samples_ / angles_,
+    # which only calibrate() needs).
+    fitted = sorted(k for k in vars(model) if k.endswith("_") and not k.startswith("_"))
+    for attr in fitted:
+        if attr in ("samples_", "angles_", "groups_"):
+            assert getattr(back, attr, None) is None, attr
+        elif attr != "calibration_":
+            _same_value(getattr(model, attr), getattr(back, attr), attr)
+    for name in ("is_valid", "correct", "signed_distance"):
+        _same_bits(getattr(model, name)(query), getattr(back, name)(query), name)

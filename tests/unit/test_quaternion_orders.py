@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import functools
 import inspect
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -26,7 +28,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jointsom as js
-from jointsom import constraint, io, learned, metrics, motion, quat, sampling, som
+from jointsom import constraint, hinge, io, learned, limits, metrics, motion, quat, sampling, skeleton, som
 from jointsom.paper import baselines
 from jointsom.motion import load_joint
 
@@ -77,7 +79,35 @@ def model(kind):
         return js.ConeMinusConeConstraint.kidney()
     if kind == "swing-twist":
         return js.SwingTwistConstraint(60, -30, 30)
+    if kind == "swing-limit":
+        return js.SwingTwistLimit(AXIS).fit(train())
+    if kind == "euler-box":
+        return js.EulerBoxLimit("ZXY").fit(train())
+    if kind == "hinge":
+        return js.HingeConstraint(AXIS, margin=5.0, off_axis_tol=40.0).fit(train())
+    if kind == "skeleton":
+        return js.SkeletonConstraint(rows=6, cols=6, progress=False).fit([_one_joint_take()])
     raise KeyError(kind)
+
+
+@functools.cache
+def _one_joint_take():
+    """A BVH take of a root and one ball joint ("Arm", ZYX channels) whose
+    rotations are train()'s."""
+    zyx = Rotation.from_quat(train()).as_euler("ZYX", degrees=True)
+    rows = "\n".join("0 0 0 0 0 0 " + " ".join(f"{v:.17g}" for v in r) for r in zyx)
+    text = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
+            "Yrotation Xrotation\n  JOINT Arm\n  {\n    OFFSET 1 0 0\n    CHANNELS 3 Zrotation Yrotation Xrotation\n"
+            "    End Site\n    {\n      OFFSET 0 1 0\n    }\n  }\n}\n"
+            f"MOTION\nFrames: {len(zyx)}\nFrame Time: 0.033333\n{rows}\n")
+    path = Path(tempfile.mkdtemp()) / "one-joint.bvh"
+    path.write_text(text)
+    return js.read_take(path)
+
+
+def _limit_state(m):
+    """What an engine-style limit's fit leaves, as arrays."""
+    return (m.is_valid(queries()), m.correct(queries()), m.signed_distance(queries()))
 
 
 def _fit_state(m):
@@ -117,6 +147,11 @@ class Case:
 
 def _method(kind, name, **fixed):
     return lambda *q, **kw: getattr(model(kind), name)(*q, **fixed, **kw)
+
+
+def _joint(name):
+    """A SkeletonConstraint method on its one limited joint, "Arm"."""
+    return lambda *q, **kw: getattr(model("skeleton"), name)("Arm", *q, **kw)
 
 
 def _fit(cls):
@@ -172,6 +207,35 @@ ORDER_CASES = {
     "LearnedConstraint.correct(paper)": Case(_method("learned-paper", "correct"), "q"),
     "LearnedConstraint.signed_distance": Case(_method("learned", "signed_distance"), "x"),
     "LearnedConstraint.signed_distance(degrees)": Case(_method("learned", "signed_distance", degrees=True), "x"),
+    # limits.py
+    "SwingTwistLimit.fit": Case(lambda q, **kw: _limit_state(js.SwingTwistLimit(AXIS).fit(q, **kw)), ("x",) * 3,
+                                rowwise=False, singles=False, data="train"),
+    "SwingTwistLimit.is_valid": Case(_method("swing-limit", "is_valid"), "x"),
+    "SwingTwistLimit.correct": Case(_method("swing-limit", "correct"), "q"),
+    "SwingTwistLimit.signed_distance": Case(_method("swing-limit", "signed_distance"), "x"),
+    "SwingTwistLimit.outside_deg": Case(_method("swing-limit", "outside_deg"), "x"),
+    "SwingTwistLimit.margin_needed": Case(_method("swing-limit", "margin_needed"), "x"),
+    "EulerBoxLimit.fit": Case(lambda q, **kw: _limit_state(js.EulerBoxLimit("ZXY").fit(q, **kw)), ("x",) * 3,
+                              rowwise=False, singles=False, data="train"),
+    "EulerBoxLimit.is_valid": Case(_method("euler-box", "is_valid"), "x"),
+    "EulerBoxLimit.correct": Case(_method("euler-box", "correct"), "q"),
+    "EulerBoxLimit.signed_distance": Case(_method("euler-box", "signed_distance"), "x"),
+    "EulerBoxLimit.outside_deg": Case(_method("euler-box", "outside_deg"), "x"),
+    "EulerBoxLimit.margin_needed": Case(_method("euler-box", "margin_needed"), "x"),
+    # hinge.py
+    "HingeConstraint.fit": Case(lambda q, **kw: _limit_state(js.HingeConstraint(AXIS, off_axis_tol=40.0).fit(q, **kw)),
+                                ("x",) * 3, rowwise=False, singles=False, data="train"),
+    "HingeConstraint.is_valid": Case(_method("hinge", "is_valid"), "x"),
+    "HingeConstraint.correct": Case(_method("hinge", "correct"), "q"),
+    "HingeConstraint.signed_distance": Case(_method("hinge", "signed_distance"), "x"),
+    "HingeConstraint.outside_deg": Case(_method("hinge", "outside_deg"), "x"),
+    "HingeConstraint.hinge_angle": Case(_method("hinge", "hinge_angle"), "x"),
+    "HingeConstraint.off_axis_angle": Case(_method("hinge", "off_axis_angle"), "x"),
+    # skeleton.py: one joint of a fitted rig
+    "SkeletonConstraint.is_valid": Case(_joint("is_valid"), "x"),
+    "SkeletonConstraint.correct": Case(_joint("correct"), "q"),
+    "SkeletonConstraint.outside_deg": Case(_joint("outside_deg"), "x"),
+    "SkeletonConstraint.signed_distance": Case(_joint("signed_distance"), "x"),
     # metrics.py
     "evaluate": Case(lambda q, **kw: js.evaluate(model("learned"), q, model("cone"), **kw), "dict",
                      rowwise=False, singles=False),
@@ -179,7 +243,8 @@ ORDER_CASES = {
 
 #: Callables with a ``scalar_first`` parameter checked by dedicated tests
 #: below: file readers, and ``from_limb`` (no quaternion input).
-OTHER_ORDER_CASES = {"read_quaternions", "load_joint", "from_limb"}
+OTHER_ORDER_CASES = {"read_quaternions", "load_joint", "from_limb", "BvhMotion.set_local_quaternions",
+                     "rotation_speed"}
 
 
 def _new_baseline(name):
@@ -207,7 +272,9 @@ def _baseline_call(name, method):
 #: answer. Batches only (some baselines answer one row as a batch).
 ROTATION_CASES = {f"{b}.{m}": _baseline_call(b, m) for b in baselines.__all__ for m in ("fit", "is_valid", "correct")}
 #: ... and the CSV writer, checked by a dedicated test below.
-OTHER_ROTATION_CASES = {"write_quaternions_csv"}
+OTHER_ROTATION_CASES = {"write_quaternions_csv",
+                        # not quaternions: two rigs named a and b
+                        "hierarchy_difference", "Rig.difference"}
 
 
 def _rot(q):
@@ -410,7 +477,7 @@ def test_load_joint_leaves_named_csv_columns_alone_with_scalar_first(tmp_path):
 
 # -- the table covers the API ----------------------------------------------------------
 
-MODULES = (quat, som, learned, constraint, metrics, io, motion, sampling, baselines)
+MODULES = (quat, som, learned, constraint, metrics, io, motion, sampling, baselines, limits, skeleton, hinge)
 QUAT_PARAMS = {"q", "a", "b", "test_q"}
 
 

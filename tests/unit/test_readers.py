@@ -307,3 +307,59 @@ def test_load_joint_converts_scalar_first_npy_tracks(tmp_path):
     track = motion.load_joint(tmp_path / "t.npy", scalar_first=True)
     np.testing.assert_array_equal(track.quaternions, [[0.0, S, 0.0, S], [0.0, 0.0, -0.6, 0.8]])
     np.testing.assert_array_equal(motion.load_joint(tmp_path / "t.npy").quaternions, wxyz)
+
+
+# -- the motion rows: read all at once, row by row where that fails -------------------
+
+_TWO_JOINTS = (
+    "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Yrotation Xrotation\n"
+    " JOINT Arm\n {\n  OFFSET 1 0 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n"
+    "  End Site\n  {\n   OFFSET 0 -1 0\n  }\n }\n}\nMOTION\nFrames: 3\nFrame Time: 0.01\n"
+)  # the first frame row is line 19
+
+
+@pytest.mark.parametrize("rows, msg", [
+    # A '#' is not a comment in a BVH row (a text reader's default would skip the rest of the line).
+    ("1 2 3 4 5 6\n1 2 3 # 5 6\n1 2 3 4 5 6\n", r"line 20: '#' is not a number \(frame 2"),
+    ("1 2 3 4 5 6\n1 2 3 4 5 6 # note\n1 2 3 4 5 6\n",
+     r"line 20: expected 6 numbers for frame 2 \(6 channels\), got 8"),
+    # A short row and a long one: the right number of values in all, not per row.
+    ("1 2 3 4 5 6\n1 2 3 4 5\n6 1 2 3 4 5 6\n", r"line 20: expected 6 numbers for frame 2 \(6 channels\), got 5"),
+    ("1 2 3 4 5 6 7\n1 2 3 4 5\n1 2 3 4 5 6\n", r"line 19: expected 6 numbers for frame 1 \(6 channels\), got 7"),
+    # Three rows' values on two lines.
+    ("1 2 3 4 5 6 1 2 3\n4 5 6 1 2 3 4 5 6\n", r"line 19: expected 6 numbers for frame 1 \(6 channels\), got 9"),
+])
+def test_rows_that_only_add_up_are_refused_with_the_line(tmp_path, rows, msg):
+    p = tmp_path / "m.bvh"
+    p.write_text(_TWO_JOINTS + rows)
+    with pytest.raises(motion.MotionFileError, match=msg):
+        motion.read_bvh(p)
+
+
+def test_numbers_only_python_reads_take_the_row_by_row_path_with_the_same_values(tmp_path):
+    # float() reads "1_5" (15) and full-width digits; numpy's reader does not,
+    # so the file is read row by row: as before, with the rows where they are.
+    p = tmp_path / "m.bvh"
+    p.write_text(_TWO_JOINTS + "1 2 3 4 5 6\n\n  7 8 9 1_5 \uff11\uff12 0.5\n-1 -2 -3 -4 -5 -6\n", encoding="utf-8")
+    m = motion.read_bvh(p)
+    np.testing.assert_array_equal(m.frames, [[1, 2, 3, 4, 5, 6], [7, 8, 9, 15, 12, 0.5], [-1, -2, -3, -4, -5, -6]])
+    m.write(tmp_path / "out.bvh")
+    assert (tmp_path / "out.bvh").read_bytes() == p.read_bytes()
+    # Each frame knows its line: a change to frame 2 (after the blank line) lands there.
+    m.set_local_quaternions("Arm", Rotation.from_euler("ZYX", [[1.25, 2.5, 3.75]], degrees=True).as_quat(), [1])
+    m.write(tmp_path / "out.bvh")
+    a, b = p.read_text(encoding="utf-8").splitlines(), (tmp_path / "out.bvh").read_text(encoding="utf-8").splitlines()
+    assert [k + 1 for k in range(len(a)) if a[k] != b[k]] == [21]
+    assert b[20] == "  7 8 9 1.25000000000 2.50000000000 3.75000000000"
+
+
+@pytest.mark.parametrize("n_frames", [1, 4])
+def test_one_channel_rigs_and_one_frame_files_read_in_shape(tmp_path, n_frames):
+    text = ("HIERARCHY\nROOT Hinge\n{\n OFFSET 0 0 0\n CHANNELS 1 Xrotation\n End Site\n {\n  OFFSET 0 1 0\n }\n}\n"
+            f"MOTION\nFrames: {n_frames}\nFrame Time: 0.1\n" + "".join(f"{10 * k}\n\n" for k in range(n_frames)))
+    p = tmp_path / "hinge.bvh"
+    p.write_text(text)
+    m = motion.read_bvh(p)
+    assert m.frames.shape == (n_frames, 1)
+    np.testing.assert_array_equal(m.frames[:, 0], [10.0 * k for k in range(n_frames)])
+    assert_quaternion_equal(m.local_quaternions("Hinge")[-1], _axis_quat("X", 10.0 * (n_frames - 1)), atol=1e-15)

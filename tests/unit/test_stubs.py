@@ -202,9 +202,9 @@ def calls():
     static = _core.StaticJoint(q[:3], 0.02)
     cone = _core.Cone(X, 1.0)
     ell = _core.EllipticCone(X, (0.0, 1.0, 0.0), 1.0, 0.5)
-    cap = _core.CapCone(X, (1.0, 0.2, 0.0), 0.8)
     cmc = _core.ConeMinusCone(X, 1.2, (1.0, 0.3, 0.0), 0.2)
     st = _core.SwingTwist(X, 1.0, -0.5, 0.5)
+    hinge = _core.HingeJoint(X, -1.0, 0.5, 0.01)
 
     def set_threads():
         with js.num_threads(1):  # restores the process's setting after
@@ -225,6 +225,17 @@ def calls():
         "quat_swing_twist": [lambda: _core.quat_swing_twist(q, X)],
         "quat_twist_angle": [lambda: _core.quat_twist_angle(q, X)],
         "quat_thin": [lambda: _core.quat_thin(q, 0.01)],
+        "HingeJoint.__new__": [lambda: _core.HingeJoint(X, -1.0, 0.5, 0.01)],
+        "HingeJoint.axis": [lambda: hinge.axis],
+        "HingeJoint.lo": [lambda: hinge.lo],
+        "HingeJoint.hi": [lambda: hinge.hi],
+        "HingeJoint.off_axis_tol": [lambda: hinge.off_axis_tol],
+        "HingeJoint.angles": [lambda: hinge.angles(q)],
+        "HingeJoint.is_valid": [lambda: hinge.is_valid(q)],
+        "HingeJoint.correct": [lambda: hinge.correct(q)],
+        "HingeJoint.signed_distance": [lambda: hinge.signed_distance(q)],
+        "quat_log_at": [lambda: _core.quat_log_at((0.0, 0.0, 0.0, 1.0), q)],
+        "quat_exp_at": [lambda: _core.quat_exp_at((0.0, 0.0, 0.0, 1.0), np.ascontiguousarray(q[:, :3]))],
         "quat_spread": [lambda: _core.quat_spread(q)],
         "training_plan": [lambda: _core.training_plan(16, 0.1, 20, 3, 5)],
         "simd_info": [_core.simd_info],
@@ -267,12 +278,11 @@ def calls():
         "Learned.correct": [lambda: learned.correct(q)],
         "Learned.signed_distance": [lambda: learned.signed_distance(q)],
     }
-    for name, c in (("EllipticCone", ell), ("CapCone", cap), ("ConeMinusCone", cmc)):
+    for name, c in (("EllipticCone", ell), ("ConeMinusCone", cmc)):
         table[f"{name}.is_valid"] = [lambda c=c: c.is_valid(q)]
         table[f"{name}.correct"] = [lambda c=c: c.correct(q)]
         table[f"{name}.signed_distance"] = [lambda c=c: c.signed_distance(q)]
     table["EllipticCone.__new__"] = [lambda: _core.EllipticCone(X, (0.0, 1.0, 0.0), 1.0, 0.5)]
-    table["CapCone.__new__"] = [lambda: _core.CapCone(X, (1.0, 0.2, 0.0), 0.8)]
     table["ConeMinusCone.__new__"] = [lambda: _core.ConeMinusCone(X, 1.2, (1.0, 0.3, 0.0), 0.2)]
     return table
 

@@ -6,13 +6,15 @@
 //! their boundary ([`SignedDistance`]). Each has both as inherent methods
 //! too, so a caller that knows the type needs no import. The exact
 //! (analytic) constraints, the ideals learned models are measured against,
-//! are [`ConeConstraint`] here and the swing regions and swing-twist
-//! constraint of [`crate::region`]; [`crate::fixed::StaticConstraint`]
+//! are the swing regions and swing-twist constraint of [`crate::region`],
+//! with Lee's cone, [`ConeConstraint`] here, the region family's centred
+//! cap; [`crate::fixed::StaticConstraint`]
 //! holds a joint that does not move, and
 //! [`crate::learned::LearnedConstraint`] a region learned from samples.
 
 use crate::error::{invalid, Result};
 use crate::quat::{Quat, Vec3};
+use crate::region::{Cap, SwingConstraint, SwingRegion};
 
 /// Slack, in radians, allowed on the boundary: an orientation whose swing
 /// exceeds the range by no more than this is valid. It makes the output of
@@ -77,12 +79,10 @@ pub trait SignedDistance: Constraint {
 /// at most `max_angle` radians from the rest axis. Twist about the limb is
 /// free.
 ///
-/// Its valid set is that of [`crate::region::SwingConstraint`] with a
-/// [`crate::region::Cap`] centred on the axis, bit for bit, and so is its
-/// signed distance; its correction (Lee's clamp of the swing angle about
-/// the same swing axis, keeping the twist) agrees with that one's shortest
-/// arc to within about 1e-13 radians but not in every last bit, so the
-/// cone keeps its own.
+/// It is the swing region [`SwingConstraint`] with a [`Cap`] of radius
+/// `max_angle` centred on the axis (see [`ConeConstraint::as_swing`]): the
+/// same validity, signed distance and correction, bit for bit, from the
+/// same code.
 ///
 /// # Examples
 /// ```
@@ -95,10 +95,7 @@ pub trait SignedDistance: Constraint {
 /// assert!((cone.swing_angle(c) - 90f64.to_radians()).abs() < 1e-12);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ConeConstraint {
-    axis: Vec3,
-    max_angle: f64,
-}
+pub struct ConeConstraint(SwingConstraint<Cap>);
 
 impl ConeConstraint {
     /// A cone of half-angle `max_angle` (radians, in `[0, pi]`) about `axis`
@@ -107,21 +104,29 @@ impl ConeConstraint {
     /// # Errors
     /// A zero or non-finite axis, or an angle outside `[0, pi]`.
     pub fn new(axis: Vec3, max_angle: f64) -> Result<Self> {
-        let axis = axis.try_normalize().map_err(|_| invalid("axis", "a finite non-zero 3-vector", format!("{axis:?}")))?;
+        axis.try_normalize().map_err(|_| invalid("axis", "a finite non-zero 3-vector", format!("{axis:?}")))?;
         if !(max_angle.is_finite() && (0.0..=std::f64::consts::PI).contains(&max_angle)) {
             return Err(invalid("max_angle", "radians in [0, pi] (0 to 180 degrees)", max_angle));
         }
-        Ok(ConeConstraint { axis, max_angle })
+        // Both normalise `axis` the same way, so the cap is centred on the
+        // constraint's axis exactly.
+        Ok(ConeConstraint(SwingConstraint::new(axis, Cap::new(axis, max_angle)?)?))
     }
 
     /// The rest axis of the limb (unit).
     pub fn axis(&self) -> Vec3 {
-        self.axis
+        self.0.axis()
     }
 
     /// The half-angle of the cone, radians.
     pub fn max_angle(&self) -> f64 {
-        self.max_angle
+        self.0.region().radius()
+    }
+
+    /// The swing region this cone is: a cap of radius
+    /// [`ConeConstraint::max_angle`] centred on [`ConeConstraint::axis`].
+    pub fn as_swing(&self) -> &SwingConstraint<Cap> {
+        &self.0
     }
 
     /// The angle in radians between the rest axis and the limb, in `[0, pi]`.
@@ -130,19 +135,23 @@ impl ConeConstraint {
     /// `q` has unit length.
     #[inline]
     pub fn swing_angle(&self, q: Quat) -> f64 {
-        self.axis.angle_to(q.rotate(self.axis))
+        let axis = self.0.axis();
+        axis.angle_to(q.rotate(axis))
     }
 
     /// Whether the limb lies inside the cone (within [`BOUNDARY_TOL`]).
     #[inline]
     pub fn is_valid(&self, q: Quat) -> bool {
-        self.swing_angle(q) <= self.max_angle + BOUNDARY_TOL
+        // The swing constraint's test; the centre is the axis, bit for bit.
+        let cap = self.0.region();
+        cap.contains(q.rotate(cap.center()))
     }
 
     /// The nearest valid orientation: a valid `q` is returned unchanged
     /// (bit for bit); an invalid one has its swing angle clamped to the
     /// range about the same swing axis, keeping its twist, and stays in the
-    /// hemisphere of `q` (`dot(result, q) > 0`).
+    /// hemisphere of `q` (`dot(result, q) > 0`): Lee's clamp, the [`Cap`]'s
+    /// [`SwingRegion::nearest_rotation`].
     ///
     /// A limb exactly opposite the rest axis has no defined swing axis; the
     /// swing part of the swing-twist split supplies one: the axis of the
@@ -152,16 +161,11 @@ impl ConeConstraint {
     ///
     /// # Preconditions
     /// `q` has unit length.
+    #[inline]
     pub fn correct(&self, q: Quat) -> Quat {
-        if self.is_valid(q) {
-            return q;
-        }
-        let (swing, twist) = q.swing_twist(self.axis);
-        let v = swing.vector();
-        let s = v.norm();
-        // s > 0: the swing angle exceeds max_angle >= 0.
-        let clamped = Quat::from_axis_angle(v.scale(1.0 / s), self.max_angle);
-        clamped * twist
+        // The cap's nearest rotation, whose test for a centred cap always
+        // holds here: the cap is centred on the axis by construction.
+        self.0.region().clamp_centred(q)
     }
 
     /// The signed angle from the limb to the cone's boundary, radians
@@ -171,7 +175,7 @@ impl ConeConstraint {
     /// `q` has unit length.
     #[inline]
     pub fn signed_distance(&self, q: Quat) -> f64 {
-        self.swing_angle(q) - self.max_angle
+        self.0.signed_distance(q)
     }
 }
 
@@ -254,8 +258,7 @@ mod tests {
     }
 
     #[test]
-    fn the_cone_is_the_centred_cap_in_validity_and_signed_distance() {
-        use crate::region::{Cap, SwingConstraint};
+    fn the_cone_is_the_centred_cap_bit_for_bit() {
         // By hand: the limb of a turn by `a` about z, from the rest axis x,
         // is `a` from x, so the signed distance to a cone of 1 rad is a - 1.
         let cone = ConeConstraint::new(Vec3::X, 1.0).unwrap();
@@ -263,23 +266,109 @@ mod tests {
             let q = Quat::from_axis_angle(Vec3::Z, a);
             assert!((cone.signed_distance(q) - (a - 1.0)).abs() < 1e-15, "{a}");
         }
-        // Against the swing region with a cap centred on the axis, on random
-        // cones and orientations: the same valid set and signed distance bit
-        // for bit; corrections (Lee's clamp against the shortest arc) to
-        // rounding, both valid.
+        // Against the swing region with a cap centred on the axis, built
+        // from the same (unnormalised) axis, on random cones and
+        // orientations: the same constraint, and the same valid set, signed
+        // distance and correction bit for bit.
         let axes = random_quats(40, 11);
         let qs = random_quats(500, 12);
+        let mut n_corrected = 0;
         for (i, a) in axes.iter().enumerate() {
             let axis = a.vector();
             let max = std::f64::consts::PI * (i as f64 + 0.5) / axes.len() as f64;
             let cone = ConeConstraint::new(axis, max).unwrap();
             let cap = SwingConstraint::new(axis, Cap::new(axis, max).unwrap()).unwrap();
+            assert_eq!(*cone.as_swing(), cap, "cone {i}");
+            assert_eq!((cone.axis(), cone.max_angle()), (cap.axis(), cap.region().radius()), "cone {i}");
             for &q in &qs {
                 assert_eq!(cone.is_valid(q), cap.is_valid(q), "cone {i}, q {q:?}");
                 assert_eq!(cone.signed_distance(q).to_bits(), cap.signed_distance(q).to_bits(), "cone {i}, q {q:?}");
                 let (c, d) = (cone.correct(q), cap.correct(q));
-                assert!(c.angle_to(d) < 1e-12 && cone.is_valid(c) && cap.is_valid(d), "cone {i}, q {q:?}");
+                assert_eq!(c.to_array().map(f64::to_bits), d.to_array().map(f64::to_bits), "cone {i}, q {q:?}");
+                n_corrected += usize::from(!cone.is_valid(q));
             }
+        }
+        assert!(n_corrected > 5000, "{n_corrected} corrections compared");
+    }
+
+    /// Seeded random cones (axis, half-angle in [0, pi]) with an invalid
+    /// orientation each.
+    fn random_invalid_cases(n: usize, seed: u64) -> Vec<(ConeConstraint, Quat)> {
+        // About half of the cases are invalid: three times as many as needed.
+        let qs = random_quats(9 * n, seed);
+        let mut out = Vec::with_capacity(n);
+        for w in qs.chunks_exact(3) {
+            let max = std::f64::consts::PI * ((w[1].w + 1.0) * 0.5);
+            let cone = ConeConstraint::new(w[0].vector(), max).unwrap();
+            if !cone.is_valid(w[2]) {
+                out.push((cone, w[2]));
+            }
+            if out.len() == n {
+                return out;
+            }
+        }
+        panic!("only {} invalid cases", out.len())
+    }
+
+    #[test]
+    fn cone_corrections_land_on_the_boundary_to_a_few_ulps() {
+        // Lee's clamp sets the swing angle directly, so the corrected limb
+        // is `max_angle` from the axis, and the rotation moved is the swing
+        // removed, to rounding: over these cases at most 1.4e-15 radians
+        // (the shortest arc through the nearest boundary point, the other
+        // way to the same rotation, strays up to 2.5e-14).
+        let (mut worst_swing, mut worst_moved) = (0.0f64, 0.0f64);
+        for (cone, q) in random_invalid_cases(100_000, 21) {
+            let c = cone.correct(q);
+            worst_swing = worst_swing.max((cone.swing_angle(c) - cone.max_angle()).abs());
+            worst_moved = worst_moved.max((q.angle_to(c) - (cone.swing_angle(q) - cone.max_angle())).abs());
+        }
+        assert!(worst_swing < 3e-15, "limb off the boundary by {worst_swing:e} rad");
+        assert!(worst_moved < 3e-15, "rotation moved {worst_moved:e} rad more or less than the swing removed");
+    }
+
+    /// The nearest rotation to `q` on the boundary of `cone`, by search: every
+    /// such rotation is a swing by `max_angle` about a direction `n(phi)`
+    /// perpendicular to the axis, then a twist `tau` about it; for fixed
+    /// `phi` the best twist has `|<q, r>| = sqrt(A^2 + B^2)` with `A`, `B`
+    /// the products with the swing and with the swing times the axis, and
+    /// `phi` is scanned densely, then refined by golden-section search.
+    fn brute_nearest(cone: &ConeConstraint, q: Quat) -> Quat {
+        let a = cone.axis();
+        let e1 = a.any_perpendicular();
+        let e2 = a.cross(e1);
+        let pure_axis = Quat::from_xyzw(a.x, a.y, a.z, 0.0);
+        let best = |phi: f64| {
+            let swing = Quat::from_axis_angle(e1.scale(phi.cos()) + e2.scale(phi.sin()), cone.max_angle());
+            let (ca, cb) = (q.dot(swing), q.dot(swing * pure_axis));
+            (ca * ca + cb * cb, swing, ca, cb)
+        };
+        let n = 3600;
+        let step = 2.0 * std::f64::consts::PI / n as f64;
+        let i = (0..n).max_by(|&i, &j| best(i as f64 * step).0.total_cmp(&best(j as f64 * step).0)).unwrap();
+        let (mut lo, mut hi) = ((i as f64 - 1.0) * step, (i as f64 + 1.0) * step);
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..100 {
+            let (x1, x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
+            if best(x1).0 > best(x2).0 {
+                hi = x2;
+            } else {
+                lo = x1;
+            }
+        }
+        let (_, swing, ca, cb) = best(0.5 * (lo + hi));
+        swing * Quat::from_axis_angle(a, 2.0 * cb.atan2(ca))
+    }
+
+    #[test]
+    fn cone_correction_is_the_brute_force_nearest_valid_rotation() {
+        for (k, (cone, q)) in random_invalid_cases(300, 31).into_iter().enumerate() {
+            let (c, b) = (cone.correct(q), brute_nearest(&cone, q));
+            assert!(cone.is_valid(c) && (cone.swing_angle(b) - cone.max_angle()).abs() < 1e-12, "case {k}");
+            // As near as the search's answer (whose distance is flat in
+            // phi, so exact to rounding), and at the same rotation.
+            assert!((q.angle_to(c) - q.angle_to(b)).abs() < 1e-12, "case {k}: {} vs {}", q.angle_to(c), q.angle_to(b));
+            assert!(c.angle_to(b) < 1e-6, "case {k}: {} rad from the search's answer", c.angle_to(b));
         }
     }
 

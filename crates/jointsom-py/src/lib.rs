@@ -18,6 +18,8 @@ use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+mod hinge;
+
 create_exception!(
     jointsom,
     InvalidQuaternionError,
@@ -26,10 +28,10 @@ create_exception!(
 );
 create_exception!(jointsom, InvalidParameterError, PyValueError, "A parameter outside its allowed range.");
 
-type Quats<'py> = Bound<'py, PyArray2<f64>>;
-type Floats<'py> = Bound<'py, PyArray1<f64>>;
+pub(crate) type Quats<'py> = Bound<'py, PyArray2<f64>>;
+pub(crate) type Floats<'py> = Bound<'py, PyArray1<f64>>;
 
-fn to_py(e: Error) -> PyErr {
+pub(crate) fn to_py(e: Error) -> PyErr {
     match e {
         Error::ZeroNorm { .. } | Error::NonFinite { .. } | Error::Empty { .. } => InvalidQuaternionError::new_err(e.to_string()),
         Error::LengthMismatch { .. } | Error::InvalidParameter { .. } => InvalidParameterError::new_err(e.to_string()),
@@ -37,7 +39,7 @@ fn to_py(e: Error) -> PyErr {
     }
 }
 
-fn quats<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Quat]> {
+pub(crate) fn quats<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [Quat]> {
     if a.shape()[1] != 4 {
         return Err(InvalidQuaternionError::new_err(format!("{name}: expected shape (n, 4), got {:?}", a.shape())));
     }
@@ -73,7 +75,7 @@ fn same_len(a: usize, b: usize) -> PyResult<()> {
 }
 
 /// Releases the GIL and runs `f` on the configured thread pool.
-fn detach<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
+pub(crate) fn detach<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
     py.detach(|| jointsom_core::parallel::install(f))
 }
 
@@ -216,6 +218,36 @@ fn quat_twist_angle<'py>(py: Python<'py>, q: PyReadonlyArray2<'py, f64>, axis: [
     Ok(r.into_pyarray(py))
 }
 
+/// The log map at `p` of each row of `q`: the rotation vector (axis times
+/// angle, radians) of `p* q`, `q`'s sign taken nearest `p`
+/// (`jointsom_core::learned::tangent`).
+#[pyfunction]
+fn quat_log_at<'py>(py: Python<'py>, p: [f64; 4], q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let p = unit_quat(p, "p")?;
+    let q = quats(&q, "q")?;
+    let r = detach(py, || batch::map(q, |x| jointsom_core::learned::tangent(p, *x)));
+    Ok(vec_array(py, r))
+}
+
+/// The exp map at `p` of each rotation vector of `t`: `p` turned by it
+/// (`jointsom_core::learned::exp_at`).
+#[pyfunction]
+fn quat_exp_at<'py>(py: Python<'py>, p: [f64; 4], t: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+    let p = unit_quat(p, "p")?;
+    let t = vecs(&t, "t")?;
+    let r = detach(py, || batch::map(t, |v| jointsom_core::learned::exp_at(p, *v)));
+    Ok(quat_array(py, r))
+}
+
+/// `p` as a unit quaternion (x, y, z, w), or an error naming it.
+fn unit_quat(p: [f64; 4], name: &str) -> PyResult<Quat> {
+    let q = Quat::from_xyzw(p[0], p[1], p[2], p[3]);
+    if !p.iter().all(|v| v.is_finite()) || (q.norm_squared() - 1.0).abs() > 1e-9 {
+        return Err(InvalidQuaternionError::new_err(format!("{name}: expected a unit quaternion (x, y, z, w), got {p:?}")));
+    }
+    Ok(q)
+}
+
 /// Lee's conic constraint; the ideal the paper measures against.
 #[pyclass(module = "jointsom._core", frozen)]
 struct Cone {
@@ -252,21 +284,25 @@ fn vec3(v: [f64; 3]) -> Vec3 {
 
 /// `c.is_valid` of every row of `q` ((n, 4) scalar-last), off the GIL:
 /// the `is_valid` method of every constraint class.
-fn is_valid_rows<'py>(py: Python<'py>, c: &impl Constraint, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+pub(crate) fn is_valid_rows<'py>(
+    py: Python<'py>,
+    c: &impl Constraint,
+    q: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<bool>>> {
     let q = quats(&q, "q")?;
     let r = detach(py, || c.is_valid_all(q));
     Ok(r.into_pyarray(py))
 }
 
 /// `c.correct` of every row, likewise.
-fn correct_rows<'py>(py: Python<'py>, c: &impl Constraint, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
+pub(crate) fn correct_rows<'py>(py: Python<'py>, c: &impl Constraint, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
     let q = quats(&q, "q")?;
     let r = detach(py, || c.correct_all(q));
     Ok(quat_array(py, r))
 }
 
 /// `c.signed_distance` of every row, likewise.
-fn signed_distance_rows<'py>(py: Python<'py>, c: &impl SignedDistance, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
+pub(crate) fn signed_distance_rows<'py>(py: Python<'py>, c: &impl SignedDistance, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
     let q = quats(&q, "q")?;
     let r = detach(py, || c.signed_distance_all(q));
     Ok(r.into_pyarray(py))
@@ -338,33 +374,6 @@ impl EllipticCone {
     fn new(axis: [f64; 3], toward: [f64; 3], a: f64, b: f64) -> PyResult<Self> {
         let region = EllipticCap::new(vec3(axis), vec3(toward), a, b).map_err(to_py)?;
         Ok(EllipticCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
-    }
-
-    fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        is_valid_rows(py, &self.inner, q)
-    }
-
-    fn correct<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Quats<'py>> {
-        correct_rows(py, &self.inner, q)
-    }
-
-    fn signed_distance<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Floats<'py>> {
-        signed_distance_rows(py, &self.inner, q)
-    }
-}
-
-/// A circular swing cone whose centre need not be the rest axis.
-#[pyclass(module = "jointsom._core", frozen)]
-struct CapCone {
-    inner: SwingConstraint<Cap>,
-}
-
-#[pymethods]
-impl CapCone {
-    #[new]
-    fn new(axis: [f64; 3], center: [f64; 3], radius: f64) -> PyResult<Self> {
-        let region = Cap::new(vec3(center), radius).map_err(to_py)?;
-        Ok(CapCone { inner: SwingConstraint::new(vec3(axis), region).map_err(to_py)? })
     }
 
     fn is_valid<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
@@ -757,14 +766,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(limbs_to_quat, m)?)?;
     m.add_function(wrap_pyfunction!(quat_swing_twist, m)?)?;
     m.add_function(wrap_pyfunction!(quat_twist_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_log_at, m)?)?;
+    m.add_function(wrap_pyfunction!(quat_exp_at, m)?)?;
     m.add_function(wrap_pyfunction!(training_plan, m)?)?;
     m.add_function(wrap_pyfunction!(simd_info, m)?)?;
     m.add_function(wrap_pyfunction!(quat_thin, m)?)?;
     m.add_function(wrap_pyfunction!(quat_spread, m)?)?;
     m.add_class::<StaticJoint>()?;
+    m.add_class::<hinge::HingeJoint>()?;
     m.add_class::<Cone>()?;
     m.add_class::<EllipticCone>()?;
-    m.add_class::<CapCone>()?;
     m.add_class::<ConeMinusCone>()?;
     m.add_class::<PySwingTwist>()?;
     m.add_class::<Learned>()?;

@@ -15,5 +15,8 @@ for the figures, scikit-learn for the one-class SVM baseline).
 - :mod:`jointsom.paper.compare`: ``jointsom compare``, on regions with
   exact ideals;
 - :mod:`jointsom.paper.motion_eval`: ``jointsom evaluate-motion``,
-  held-out recall against volume on recorded shoulders.
+  held-out recall against volume on recorded shoulders;
+- :mod:`jointsom.paper.skeleton_eval`: ``jointsom evaluate-skeleton``,
+  false flags and detection of impossible poses on whole rigs, against
+  engine-style limits.
 """

@@ -43,29 +43,14 @@ def _signed_to(q, ref):
     return np.where((q @ ref)[:, None] < 0, -q, q)
 
 
-# The core's log and exp maps (``jointsom_core``'s ``tangent`` and
-# ``exp_at``) have no Python binding; these NumPy versions are the
-# baselines' own, and their last bits are NumPy's.
-
-
 def _rotvec(mu, q):
-    """Rotation vectors of mu* q (sign aligned), shape (n, 3): the log map at mu."""
-    r = _core.quat_multiply(np.ascontiguousarray(np.broadcast_to(_core.quat_conjugate(mu[None])[0], q.shape)), q)
-    r = np.where(r[:, 3:4] < 0, -r, r)
-    s = np.linalg.norm(r[:, :3], axis=1)
-    ang = 2 * np.arctan2(s, r[:, 3])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        f = np.where(s > 0, ang / s, 0.0)
-    return r[:, :3] * f[:, None]
+    """Rotation vectors of mu* q (sign aligned), shape (n, 3): the core's log map at mu."""
+    return _core.quat_log_at(tuple(float(v) for v in mu), np.ascontiguousarray(q, dtype=np.float64))
 
 
 def _exp(mu, t):
-    """mu turned by the rotation vectors t: the exp map at mu."""
-    a = np.linalg.norm(t, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        axis = np.where(a[:, None] > 0, t / a[:, None], 0.0)
-    d = np.column_stack([axis * np.sin(a / 2)[:, None], np.cos(a / 2)])
-    return _core.quat_multiply(np.ascontiguousarray(np.broadcast_to(mu, d.shape)), np.ascontiguousarray(d))
+    """mu turned by the rotation vectors t: the core's exp map at mu."""
+    return _core.quat_exp_at(tuple(float(v) for v in mu), np.ascontiguousarray(t, dtype=np.float64))
 
 
 def _slerp(a, b, t):

@@ -226,8 +226,8 @@ def build_report(out, rows=None, *, meta=None) -> dict:
         f"- Machine: {_machine()}",
         f"- Versions: {_versions()}",
         f"- Runs in results.csv: {len(rows)} rows over panels {', '.join(panels) or 'none'}",
-        "- Protocol: the README's (paper Table 1 schedule, uniform-by-area cap training data, "
-        "20,000 fresh uniform-sphere test directions per run, ideal = Lee's cone clamp); "
+        "- Protocol: the one in docs/paper-reproduction.md (paper Table 1 schedule, "
+        "uniform-by-area cap training data, 20,000 fresh uniform-sphere test directions per run, ideal = Lee's cone clamp); "
         "not varied: 900 nodes, 5000 patterns, 90 degrees.",
     ] + [f"- {k}: {v}" for k, v in meta.items()]
 

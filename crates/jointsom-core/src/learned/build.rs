@@ -172,6 +172,15 @@ impl LearnedConstraint {
         };
         nn.retain(|d| d.is_finite());
         kth.retain(|d| d.is_finite());
+        if nn.is_empty() && c.samples.len() >= 2 {
+            // A handful of samples on nodes farther apart than the
+            // neighbour scan reaches (a joint that moved in a few frames):
+            // no sample found another, so measure them pair by pair (the
+            // set is tiny) rather than leave h at 0.
+            (nn, kth) = c.brute_force_spacing();
+            nn.sort_by(f64::total_cmp);
+            kth.sort_by(f64::total_cmp);
+        }
         nn.sort_by(f64::total_cmp);
         kth.sort_by(f64::total_cmp);
         c.h = if nn.is_empty() { 0.0 } else { nn[nn.len() / 2] };
@@ -316,6 +325,22 @@ impl LearnedConstraint {
             }
         }
         t
+    }
+
+    /// Each sample's angle to its nearest other sample and to its `k`-th
+    /// nearest (or farthest, with fewer than `k` others), by comparing
+    /// every pair: for sets too sparse for the neighbour scan.
+    fn brute_force_spacing(&self) -> (Vec<f64>, Vec<f64>) {
+        let k = self.params.k.max(1);
+        self.samples
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let mut d: Vec<f64> = self.samples.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, y)| x.angle_to(*y)).collect();
+                d.sort_by(f64::total_cmp);
+                (d[0], d[k.min(d.len()) - 1])
+            })
+            .unzip()
     }
 
     fn reach_radii(&mut self) -> Vec<f64> {

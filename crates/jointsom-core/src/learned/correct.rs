@@ -159,6 +159,16 @@ impl LearnedConstraint {
                     best = (a, s);
                 }
             }
+            if best.0 == f64::INFINITY {
+                // No candidate near y (a far query of a sparse set, whose
+                // map's nodes near y own no sample): the nearest sample.
+                for &s in &self.samples {
+                    let a = q.angle_to(s);
+                    if a < best.0 {
+                        best = (a, s);
+                    }
+                }
+            }
             best.1
         };
         if out.dot(q) < 0.0 {

@@ -331,11 +331,12 @@ impl LearnedConstraint {
         // L = locality / 2, without trigonometry per call; at or past pi / 2
         // it is <= 0 and admits every candidate, as it should.
         let min_dot = match self.half_locality {
-            Some((cl, sl)) => {
+            // (No candidates at all, far from a sparse set: nothing to admit.)
+            Some((cl, sl)) if !keys.is_empty() => {
                 let c = (-keys[0]).min(1.0);
                 c * cl - (1.0 - c * c).max(0.0).sqrt() * sl
             }
-            None => f64::NEG_INFINITY,
+            _ => f64::NEG_INFINITY,
         };
         keys.iter().zip(index).enumerate().filter(move |(i, (key, _))| *i == 0 || -**key >= min_dot).map(|(_, (_, &j))| j)
     }

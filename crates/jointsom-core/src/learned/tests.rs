@@ -961,3 +961,45 @@ fn bad_parameters_and_inputs() {
     assert!(LearnedConstraint::new(som.clone(), data.clone(), &summary.winners[1..], LearnedParams::default()).is_err());
     assert!(LearnedConstraint::new(som, Vec::new(), &[], LearnedParams::default()).is_err());
 }
+
+/// A handful of samples on a large map (a joint that moved in a few
+/// frames): most nodes own no sample, so the neighbour scan finds none
+/// near the others and far queries have no candidates at all.
+#[test]
+fn a_few_samples_on_a_large_map_have_a_spacing_and_corrections_onto_them() {
+    let data: Vec<Quat> = (0..6).map(|i| Quat::from_axis_angle(Vec3::Z, 0.02 * f64::from(i))).collect();
+    for seed in 0..8u64 {
+        let sp = SomParams { lattice: Lattice::grid(30, 30), ..SomParams::default() };
+        let (som, summary) = train(&sp, &data, seed, &mut |_| true).unwrap();
+        let c = LearnedConstraint::new(som, data.clone(), &summary.winners, LearnedParams::default()).unwrap();
+        // The nearest other sample is 0.02 rad away for every sample; the
+        // scan may miss it on a node out of reach, never report less.
+        assert!(c.h() >= 0.02 - 1e-9 && c.h() <= 0.1 + 1e-9, "seed {seed}: h = {}", c.h());
+        for level in at_every_level(&c) {
+            for q in random_quats(300, seed) {
+                let r = level.correct(q);
+                assert!(level.is_valid(r), "seed {seed}: correct({q:?}) = {r:?} is not valid");
+            }
+        }
+    }
+}
+
+/// Two samples whose nodes lie farther apart than the neighbour scan
+/// reaches find no neighbour by it: the spacing is then measured pair by
+/// pair, so h is their angle, not 0.
+#[test]
+fn two_samples_out_of_each_others_reach_are_spaced_by_their_angle() {
+    let data = vec![Quat::IDENTITY, Quat::from_axis_angle(Vec3::X, 0.12)];
+    let mut apart = 0;
+    for seed in 0..40u64 {
+        let sp = SomParams { lattice: Lattice::grid(30, 30), ..SomParams::default() };
+        let (som, summary) = train(&sp, &data, seed, &mut |_| true).unwrap();
+        let lattice = som.lattice();
+        let c = LearnedConstraint::new(som, data.clone(), &summary.winners, LearnedParams::default()).unwrap();
+        if lattice.chebyshev(summary.winners[0] as usize, summary.winners[1] as usize) > c.params.reach {
+            apart += 1;
+        }
+        assert!((c.h() - 0.12).abs() < 1e-12, "seed {seed}: h = {}", c.h());
+    }
+    assert!(apart > 0, "no seed put the two samples out of reach: the case is not exercised");
+}

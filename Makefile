@@ -11,7 +11,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: demo test test-rust test-python bench build clean simd-levels mutants mutants-ci chromium
+.PHONY: demo test test-rust test-python test-blender bench build clean simd-levels mutants mutants-ci chromium
 
 # The whole-take workflow on the bundled take, then the paper's headline.
 demo: $(BUILD)
@@ -39,6 +39,13 @@ simd-levels:
 
 test-python: $(BUILD) chromium
 	$(VPY) -m pytest -q
+
+# The Blender export checked by Blender itself: not in `make test`, since
+# the bpy wheel is 374 MB, CPython 3.11 only, and pins numpy<2 (installed
+# here without its dependencies; jointsom's numpy 2 works for the test).
+test-blender: $(BUILD)
+	$(VPY) -m pip install --quiet --no-deps "bpy==5.0.1"
+	JOINTSOM_BLENDER=1 $(VPY) -m pytest tests/blender -q
 
 # Debian's Chromium, for the test that renders the HTML report headless.
 chromium:

@@ -591,6 +591,22 @@ def cmd_clean(args):
     return 0
 
 
+def cmd_export(args):
+    from .export import SHAPE_OF_FORMAT, export_skeleton, summary_table
+
+    summary = export_skeleton(args.model, args.takes, args.format, args.output, keep=args.keep, samples=args.samples,
+                              random_state=args.seed)
+    if not args.quiet:
+        print(summary_table(summary, top=args.top))
+    s = summary["summary"]
+    note = ("" if summary["same_takes_as_fit"]
+            else "; the takes given are not the ones the model names, so recall is of these takes")
+    print(f"export: {s['limited']} joint(s) as {SHAPE_OF_FORMAT[args.format]} limits kept to {args.keep:g} of their "
+          f"training rotations (lowest {_pct(s['min_training_recall'])}), {s['free']} free; wrote {args.output}{note}",
+          file=sys.stderr)
+    return 0
+
+
 def cmd_evaluate_skeleton(args):
     from .paper.skeleton_eval import evaluate_skeleton
 
@@ -847,6 +863,28 @@ def build_parser() -> argparse.ArgumentParser:
     take_format(cl)
     common(cl)
     cl.set_defaults(func=cmd_clean)
+
+    ex = sub.add_parser("export", help="write the learned limits as engine and DCC limit shapes (engine JSON, USD, "
+                        "a Blender script), with how much of each learned region they keep")
+    ex.add_argument("model", metavar="SKELETON", help="a model from fit-skeleton")
+    ex.add_argument("--format", required=True, choices=["engine-json", "usd", "blender"],
+                    help="engine-json: swing ellipse + twist range per joint (PhysX D6 / Jolt SwingTwist style, twist "
+                    "about +x); usd: a .usda with a UsdPhysics joint per bone; blender: a script adding Limit "
+                    "Rotation constraints to the armature Blender's BVH importer builds")
+    ex.add_argument("-o", "--output", required=True, help="file to write: .json (engine-json), .usda (usd) or .py "
+                    "(blender)")
+    ex.add_argument("--takes", nargs="+", default=None, metavar="TAKE",
+                    help="the takes the model was fitted on: the shapes are fitted to their rotations (the model "
+                    "keeps the limits, not the rotations)")
+    ex.add_argument("--keep", type=float, default=0.99,
+                    help="share of each joint's training rotations its shape must accept (default 0.99)")
+    ex.add_argument("--samples", type=int, default=20_000,
+                    help="uniform random rotations behind each joint's volume and recall numbers, and as many again "
+                    "near its training rotations (default 20000)")
+    ex.add_argument("--top", type=int, default=None, help="joints listed in the text output (default all)")
+    ex.add_argument("--seed", type=int, default=0)
+    common(ex)
+    ex.set_defaults(func=cmd_export)
 
     es = sub.add_parser("evaluate-skeleton", help="false flags and detection of impossible poses on the shared takes, "
                         "against engine-style limits")

@@ -7,18 +7,20 @@ VPY    := $(VENV)/bin/python
 DEPS   := $(VENV)/.deps-stamp
 BENCH_DEPS := $(VENV)/.bench-stamp
 BUILD  := $(VENV)/.build-stamp
-RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml pyproject.toml
+# (The C library's crate is not part of the Python extension.)
+RUST_SOURCES := $(shell find crates -path crates/jointsom-ffi -prune -o \( -name '*.rs' -o -name Cargo.toml \) -print) Cargo.toml pyproject.toml
+CTARGET := $(or $(CARGO_TARGET_DIR),target)
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: demo test test-rust test-python test-blender bench build clean simd-levels mutants mutants-ci chromium
+.PHONY: demo test test-rust test-python test-blender bench build clean simd-levels mutants mutants-ci chromium ffi ffi-header test-ffi bench-c ik-example
 
 # The whole-take workflow on the bundled take, then the paper's headline.
 demo: $(BUILD)
 	$(VPY) -m jointsom demo --out demo-output
 	$(VPY) -m jointsom reproduce --reps 10
 
-test: test-rust test-python mutants-ci
+test: test-rust test-ffi test-python mutants-ci
 
 test-rust:
 	@if cargo fmt --version >/dev/null 2>&1; then cargo fmt --check || { echo "Rust code is not formatted: run cargo fmt (settings in rustfmt.toml)"; exit 1; }; \
@@ -31,14 +33,43 @@ test-rust:
 	@# the level of everything, read once per process).
 	@cargo run -q --release -p jointsom-core --example simd_levels | sed '$$d' | while read level; do \
 		echo "jointsom-core tests at $$level:"; \
-		JOINTSOM_SIMD=$$level cargo test -q -p jointsom-core --release --lib --test one_pass --test properties --test edges || exit 1; \
+		JOINTSOM_SIMD=$$level cargo test -q -p jointsom-core --release --lib --test one_pass --test properties --test edges --test skeleton || exit 1; \
 	done
 
 simd-levels:
 	@echo "SIMD levels exercised: $$(cargo run -q --release -p jointsom-core --example simd_levels | tr ' ' '+' | paste -sd' ' -) (CPU: $$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'), family $$(grep -m1 'cpu family' /proc/cpuinfo | cut -d: -f2 | tr -d ' '); avx512f: $$(grep -qw avx512f /proc/cpuinfo && echo yes || echo no))"
 
-test-python: $(BUILD) chromium
-	$(VPY) -m pytest -q
+test-python: $(BUILD) chromium ffi
+	JOINTSOM_REQUIRE_FFI=1 $(VPY) -m pytest -q
+
+# The C API: target/release/libjointsom.{so,a}, and the C programs in
+# $(CTARGET)/c (the header also compiled as C++).
+ffi:
+	cargo build --release -p jointsom-ffi
+	$(MAKE) --no-print-directory -C examples/c
+
+# Its Rust tests (the stale-header check among them), then the API from C.
+test-ffi: ffi
+	cargo test --release -p jointsom-ffi
+	$(MAKE) --no-print-directory -C examples/c test
+
+# After changing crates/jointsom-ffi/src/lib.rs or cbindgen.toml.
+ffi-header:
+	JOINTSOM_BLESS_HEADER=1 cargo test --release -p jointsom-ffi --test abi header
+
+# One-quaternion call cost and batch rates of the C API on a learned joint.
+bench-c: $(BUILD) ffi
+	@mkdir -p $(CTARGET)/bench-c
+	$(VPY) -m jointsom fit-skeleton ../shared/data/mocap/iclone-cmu/*.bvh -o $(CTARGET)/bench-c/cc.json -q
+	$(VPY) -c "import glob, numpy as np; from jointsom.skeleton import SkeletonConstraint, read_take; m = SkeletonConstraint.load('$(CTARGET)/bench-c/cc.json'); np.savetxt('$(CTARGET)/bench-c/upperarm.txt', np.concatenate([m.rotations(read_take(p), 'CC_Base_L_Upperarm') for p in sorted(glob.glob('../shared/data/mocap/iclone-cmu/*.bvh'))]), fmt='%.17g')"
+	$(CTARGET)/c/bench $(CTARGET)/bench-c/cc.json CC_Base_L_Upperarm $(CTARGET)/bench-c/upperarm.txt
+
+# CCD reaching under the learned limits, in Python and in Rust (the same
+# answers bit for bit).
+ik-example: $(BUILD)
+	$(VPY) examples/ik_reach.py --data ../shared/data --write-targets $(CTARGET)/ik
+	cargo run -q --release -p jointsom-core --example ik_reach -- $(CTARGET)/ik/cc-targets.json
+	cargo run -q --release -p jointsom-core --example ik_reach -- $(CTARGET)/ik/cmu-targets.json
 
 # The Blender export checked by Blender itself: not in `make test`, since
 # the bpy wheel is 374 MB, CPython 3.11 only, and pins numpy<2 (installed
@@ -68,6 +99,7 @@ bench: $(BUILD) $(BENCH_DEPS)
 	$(VPY) benchmarks/bench_performance.py --out benchmarks/results/performance.md
 	$(VPY) benchmarks/bench_recorded_fit.py --out benchmarks/results/recorded-fit.md $(if $(wildcard ../shared/data/mocap),--data ../shared/data)
 	$(if $(wildcard ../shared/data/mocap),$(VPY) benchmarks/bench_skeleton.py --data ../shared/data --out benchmarks/results/skeleton.md)
+	$(if $(wildcard ../shared/data/mocap),$(MAKE) --no-print-directory bench-c)
 	$(VPY) benchmarks/combine.py
 
 build: $(BUILD)

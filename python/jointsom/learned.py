@@ -520,8 +520,13 @@ def _query_params(params, path):
     document's ``params`` (learned and static models alike)."""
     kw = {k: _typed(_field(params, k, path, "params."), (int,), f"params.{k}", path, "an integer")
           for k in ("k", "reach", "max_iter")}
+    for k, lo in (("k", 1), ("reach", 0), ("max_iter", 1)):
+        if not lo <= kw[k] < 2**31:
+            raise ModelFileError(f"{path}: field `params.{k}` is {kw[k]}; expected an integer >= {lo}.")
     kw["margin"] = _typed(_field(params, "margin", path, "params."), (int, float), "params.margin", path, "a number >= 0")
     kw["mode"] = _typed(_field(params, "mode", path, "params."), (str,), "params.mode", path, "'learned' or 'paper'")
+    if kw["mode"] not in ("learned", "paper"):
+        raise ModelFileError(f"{path}: field `params.mode` is {kw['mode']!r}; expected 'learned' or 'paper'.")
     return kw
 
 

@@ -143,7 +143,7 @@ class Rig:
         for i, j in enumerate(doc["joints"]):
             try:
                 parent = j["parent"]
-                ok = (isinstance(j["name"], str) and (parent is None or (isinstance(parent, int) and 0 <= parent < i))
+                ok = (isinstance(j["name"], str) and (parent is None or (type(parent) is int and 0 <= parent < i))
                       and len(j["offset"]) == 3 and all(isinstance(c, str) for c in j["channels"])
                       and j["kind"] in ("ball", "hinge", "root", "none"))
                 offset = tuple(float(v) for v in j["offset"])
@@ -152,6 +152,9 @@ class Rig:
             if not ok or not all(math.isfinite(v) for v in offset):
                 raise ModelFileError(f"{path}: field `rig.joints[{i}]` must hold name, parent (an earlier joint's index "
                                      "or null), offset (3 numbers), channels (strings) and kind.")
+            if any(x.name == j["name"] for x in joints):
+                raise ModelFileError(f"{path}: field `rig.joints[{i}]` repeats the joint name {j['name']!r}; each "
+                                     "joint of a rig has its own name.")
             joints.append(RigJoint(name=j["name"], parent=parent, offset=offset, channels=tuple(j["channels"]),
                                    kind=j["kind"]))
         return cls(format=doc["format"], joints=tuple(joints))
@@ -710,6 +713,9 @@ class SkeletonConstraint(BaseEstimator):
         if version != SKELETON_SCHEMA_VERSION:
             raise ModelFileError(f"{path}: skeleton schema version {version!r}; this jointsom reads version "
                                  f"{SKELETON_SCHEMA_VERSION}.")
+        if doc.get("quaternion_order", "xyzw") != "xyzw":
+            raise ModelFileError(f"{path}: field `quaternion_order` is {doc['quaternion_order']!r}; skeleton files "
+                                 "store scalar-last 'xyzw' quaternions.")
         for key in ("params", "rig", "takes", "joints"):
             if key not in doc:
                 raise ModelFileError(f"{path}: missing field `{key}`; the file is not a complete skeleton model.")

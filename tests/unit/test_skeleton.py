@@ -412,3 +412,21 @@ def test_deepmimic_clips_fit_with_hinge_knees_and_clean_back_to_a_clip(tmp_path)
 def _resaved(path, tmp_path):
     SkeletonConstraint.load(path).save(tmp_path / "again.json")
     return (tmp_path / "again.json").read_bytes()
+
+
+@needs_data
+@pytest.mark.parametrize("edit, words", [
+    (lambda d: d.update(quaternion_order="wxyz"), "quaternion_order"),
+    (lambda d: d["rig"]["joints"][2].update(name=d["rig"]["joints"][1]["name"]), "repeats the joint name"),
+    (lambda d: d["rig"]["joints"][2].update(parent=True), r"rig.joints\[2\]"),
+    (lambda d: next(e for e in d["joints"] if e["status"] == "learned")["limit"]["params"].update(mode="fast"),
+     "params.mode"),
+    (lambda d: next(e for e in d["joints"] if e["status"] == "learned")["limit"]["params"].update(k=-1), "params.k"),
+])
+def test_a_skeleton_file_with_a_bad_field_is_refused_naming_it(cc_model, tmp_path, edit, words):
+    _, path = cc_model
+    doc = json.loads(Path(path).read_text())
+    edit(doc)
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match=words):
+        SkeletonConstraint.load(tmp_path / "bad.json")

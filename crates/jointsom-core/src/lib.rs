@@ -24,6 +24,8 @@
 //! * [`batch`] and [`parallel`]: the same operations over slices, in
 //!   parallel, and the thread pool they run on.
 //! * [`simd`]: the vector level chosen once per process (`JOINTSOM_SIMD`).
+//! * [`skeleton`]: a whole rig's limits read from a skeleton model file
+//!   ([`Skeleton`]), answering as Python's `SkeletonConstraint` does.
 //! * [`synthetic`]: deterministic synthetic orientations (the spiral cap).
 //! * [`error`]: the one error type.
 
@@ -41,6 +43,7 @@ pub mod parallel;
 pub mod quat;
 pub mod region;
 pub mod simd;
+pub mod skeleton;
 pub mod som;
 pub mod synthetic;
 
@@ -53,4 +56,5 @@ pub use learned::{LearnedConstraint, LearnedParams};
 pub use quat::{Quat, Vec3};
 pub use region::{Cap, CapMinusCap, EllipticCap, SwingConstraint, SwingRegion, SwingTwist};
 pub use simd::Level;
+pub use skeleton::{Skeleton, SkeletonError};
 pub use som::{train, Schedule, SignMode, Som, SomParams, Winner};

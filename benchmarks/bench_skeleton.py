@@ -86,7 +86,7 @@ def main(argv=None):
         t1 = cli("fit-skeleton", *takes, "-o", tmp / "sk.json", "-q")
         t4 = cli("fit-skeleton", *(takes * 4), "-o", tmp / "sk4.json", "-q")
         s1, s4 = (tmp / "sk.json").stat().st_size, (tmp / "sk4.json").stat().st_size
-        out.append("## fit-skeleton (local pool, all cores)\n\n| takes | frames | seconds | target | model file |\n"
+        out.append("### fit-skeleton (local pool, all cores)\n\n| takes | frames | seconds | target | model file |\n"
                    "| --- | ---: | ---: | ---: | ---: |\n"
                    f"| the {len(takes)} takes | {frames:,} | {t1:.1f} | 30 | {s1 / 1e6:.2f} MB |\n"
                    f"| the takes four times | {4 * frames:,} | {t4:.1f} | 120 | {s4 / 1e6:.2f} MB |\n")
@@ -95,7 +95,7 @@ def main(argv=None):
         size = (tmp / "long.bvh").stat().st_size
         tr = cli("report", tmp / "sk.json", tmp / "long.bvh", "--json")
         tc = cli("clean", tmp / "sk.json", tmp / "long.bvh", "-o", tmp / "long-clean.bvh")
-        out.append(f"## Long takes\n\nOne take of {n_long:,} frames ({size / 1e6:.0f} MB of BVH text), 100 joints; "
+        out.append(f"### Long takes\n\nOne take of {n_long:,} frames ({size / 1e6:.0f} MB of BVH text), 100 joints; "
                    "whole commands, parse included.\n\n| command | seconds |\n| --- | ---: |\n"
                    f"| `jointsom report sk.json long.bvh --json` | {tr:.1f} |\n"
                    f"| `jointsom clean sk.json long.bvh -o out.bvh` | {tc:.1f} |\n")
@@ -123,7 +123,7 @@ def main(argv=None):
             q = np.concatenate([a.rotations(t, name) for t in held])
             agree_held.append(np.mean(a.is_valid(name, q) == b.is_valid(name, q)))
             agree_rand.append(np.mean(a.is_valid(name, rand) == b.is_valid(name, rand)))
-        out.append("## Thinning (fit on 3 takes, checked on the other 2)\n\n| min_spacing | fit s (one process) | "
+        out.append("### Thinning (fit on 3 takes, checked on the other 2)\n\n| min_spacing | fit s (one process) | "
                    "file | samples |\n| ---: | ---: | ---: | ---: |\n"
                    + "".join(f"| {s} deg | {secs:.1f} | {sz / 1e6:.2f} MB | {n:,} |\n" for s, secs, sz, n in rows)
                    + f"\nAgreement of `is_valid` between the two, over the {n_joints} learned joints: held-out frames "
@@ -154,7 +154,7 @@ def main(argv=None):
                     if blend == DEFAULT_BLEND:
                         lines.append(row)
         lines.sort(key=lambda r: -(r[5] / max(r[3], 1e-9)))
-        out.append("## Pops: rotation speed before and after cleaning\n\nEach take cleaned by a model fitted on the "
+        out.append("### Pops: rotation speed before and after cleaning\n\nEach take cleaned by a model fitted on the "
                    "other four. Per corrected joint, the largest and the 99th-percentile rotation speed after "
                    "cleaning over the same before; over the corrected joints:\n\n| blend | joints | max ratio, median "
                    "| max ratio, worst | p99 ratio, median | p99 ratio, worst |\n| ---: | ---: | ---: | ---: | ---: | ---: |\n"

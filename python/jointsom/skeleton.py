@@ -64,12 +64,12 @@ ACCEPT_SAMPLES = 20_000
 _ACCEPT_SEED = 20_240_601
 #: Skeleton files larger than this are refused before parsing.
 MAX_SKELETON_BYTES = 512 * 1024 * 1024
-#: Seconds over which ``clean`` fades each correction in and out. Without
-#: blending, cleaning the shared Character Creator takes (each with a model
-#: fitted on the others) made some joint turn up to 4 times faster than it
-#: ever did in the take; with 0.1 s the fastest turn of every corrected
-#: joint stays within a few per cent of the recorded one (``make bench``,
-#: BENCHMARKS.md, "Pops").
+#: Seconds over which ``clean`` fades each correction in and out. Each
+#: shared Character Creator take cleaned by a model fitted on the others:
+#: without blending, a corrected joint's fastest turn reached 6 times the
+#: fastest in the take; with 0.1 s, 4.3 times at worst (one upper arm; the
+#: median joint 1.00), about what 0.05 and 0.2 s give (``make bench``,
+#: BENCHMARKS.md, "Pops"; docs/design/skeleton-limits.md).
 DEFAULT_BLEND = 0.1
 #: Degrees: the default cap on a joint's calibrated margin. Measured by
 #: ``jointsom evaluate-skeleton`` on the shared takes (held-out takes,
@@ -848,7 +848,8 @@ def _runs(mask) -> list[tuple[int, int]]:
 
 def _blended_correction(model, name, q, invalid, window):
     """Corrected rotations of one joint over a take, and which frames
-    changed. Invalid frames get ``correct``; with ``window > 0`` the
+    changed. Invalid frames get ``correct`` (kept as smooth as the
+    recording within a run: :func:`_follow_the_motion`); with ``window > 0`` the
     correction of each run's first (last) frame fades in over the
     ``window`` frames before it (out over those after it): frame ``k``
     frames away gets the fraction ``smoothstep(1 - k / (window + 1))`` of
@@ -858,6 +859,7 @@ def _blended_correction(model, name, q, invalid, window):
     new = q.copy()
     bad = np.flatnonzero(invalid)
     new[bad] = model.correct(name, q[bad])
+    _follow_the_motion(model, name, q, new, invalid)
     changed = invalid.copy()
     if window > 0:
         runs = _runs(invalid)
@@ -887,6 +889,38 @@ def _blended_correction(model, name, q, invalid, window):
             if still.any():
                 new[moved[still]] = model.correct(name, new[moved[still]])
     return new, changed
+
+
+def _steps(a, b) -> np.ndarray:
+    """Rotation angle between the rows of ``a`` and ``b`` (radians)."""
+    return 2 * np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", a, b)), 0.0, 1.0))
+
+
+def _follow_the_motion(model, name, q, new, invalid):
+    """Keep a corrected run as smooth as the recording: the nearest valid
+    rotation of consecutive invalid frames can lie on far apart parts of a
+    non-convex boundary, so a frame whose corrected rotation would turn
+    from the previous frame's faster than the joint ever turns in the take
+    gets instead the previous corrected rotation moved by the recorded
+    frame-to-frame motion (``q[t] q[t-1]*``, on the parent's side), put
+    onto the boundary if that leaves the limit. Changes ``new`` in place."""
+    if len(q) < 2 or not invalid.any():
+        return
+    fastest = float(_steps(q[1:], q[:-1]).max())
+    one = np.empty((1, 4))
+    for a, b in _runs(invalid):
+        if a == 0:
+            continue
+        steps = _steps(new[a:b + 1], new[a - 1:b])
+        if steps.max() <= fastest:
+            continue
+        for t in range(a, b + 1):
+            if _steps(new[t:t + 1], new[t - 1:t])[0] <= max(fastest, _steps(q[t:t + 1], q[t - 1:t])[0]):
+                continue
+            delta = _core.quat_multiply(np.ascontiguousarray(q[t:t + 1]), _core.quat_conjugate(np.ascontiguousarray(q[t - 1:t])))
+            one[:] = _core.quat_multiply(delta, np.ascontiguousarray(new[t - 1:t]))
+            one /= np.linalg.norm(one)
+            new[t] = one[0] if model.is_valid(name, one)[0] else model.correct(name, one)[0]
 
 
 def _power(delta, s):

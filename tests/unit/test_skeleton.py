@@ -430,3 +430,30 @@ def test_a_skeleton_file_with_a_bad_field_is_refused_naming_it(cc_model, tmp_pat
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(ModelFileError, match=words):
         SkeletonConstraint.load(tmp_path / "bad.json")
+
+
+def test_a_corrected_run_follows_the_recorded_motion_instead_of_jumping_between_boundary_points():
+    from jointsom.skeleton import _follow_the_motion, _steps
+
+    # A joint turning slowly about z, invalid on frames 10-29; the "nearest
+    # boundary point" of each invalid frame alternates between two far
+    # apart rotations, as on a non-convex boundary.
+    ang = np.radians(np.arange(40) * 0.5)
+    q = np.column_stack([np.zeros(40), np.zeros(40), np.sin(ang / 2), np.cos(ang / 2)])
+    far = np.array([[np.sin(0.6), 0.0, 0.0, np.cos(0.6)], [0.0, np.sin(0.6), 0.0, np.cos(0.6)]])
+
+    class Model:
+        def is_valid(self, name, x):
+            return np.ones(len(np.atleast_2d(x)), bool)  # what follows the motion stays inside
+
+        def correct(self, name, x):
+            return far[: len(np.atleast_2d(x))]
+
+    invalid = np.zeros(40, bool)
+    invalid[10:30] = True
+    new = q.copy()
+    new[invalid] = far[np.arange(20) % 2]
+    _follow_the_motion(Model(), "j", q, new, invalid)
+    fastest = _steps(q[1:], q[:-1]).max()
+    assert _steps(new[1:30], new[:29]).max() <= fastest + 1e-12
+    assert np.array_equal(new[~invalid], q[~invalid])

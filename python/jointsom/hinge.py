@@ -24,7 +24,7 @@ from ._schema import typed as _typed
 from ._validation import as_axis, as_quats, check_float, check_int, output_quats, output_rows
 from .base import BaseEstimator
 from .errors import InvalidParameterError, InvalidQuaternionError, ModelFileError, NotFittedError
-from .io import load_model, register_model, save_model
+from .io import SavedModel, register_model
 
 __all__ = ["HingeConstraint", "Z_AXIS"]
 
@@ -71,7 +71,7 @@ def _hinge_rotations(axis, angles) -> np.ndarray:
 
 
 @register_model
-class HingeConstraint(BaseEstimator):
+class HingeConstraint(SavedModel, BaseEstimator):
     """A hinge joint (knee, elbow) learned from its rotations: the range of
     hinge angles about ``axis``; ``is_valid``, ``correct``,
     ``signed_distance``.
@@ -322,18 +322,7 @@ class HingeConstraint(BaseEstimator):
         return output_rows(np.where(inner.is_valid(arr), 0.0, np.maximum(d, 0.0)), single)
 
     # -- files -----------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Write the fitted hinge as versioned JSON, atomically; see
-        :func:`jointsom.io.save_model`."""
-        save_model(self, path)
 
-    @classmethod
-    def load(cls, path) -> "HingeConstraint":
-        """Read a model written by :meth:`save`; every field is checked."""
-        model = load_model(path)
-        if not isinstance(model, cls):
-            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a HingeConstraint.")
-        return model
 
     def to_dict(self) -> dict:
         """The fitted hinge as a JSON-able dict: status, parameters (axis,

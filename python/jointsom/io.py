@@ -36,6 +36,7 @@ __all__ = [
     "load_model",
     "atomic_write",
     "register_model",
+    "SavedModel",
     "MODEL_FORMAT",
     "MODEL_SCHEMA_VERSION",
     "QUAT_COLUMNS",
@@ -222,6 +223,27 @@ def register_model(cls):
         raise TypeError(f"{cls.__name__} is not a model kind of the file format ({', '.join(MODEL_KINDS)}).")
     _MODEL_CLASSES[cls.__name__] = cls
     return cls
+
+
+class SavedModel:
+    """``save`` and ``load`` for a registered model class (one file per
+    model, through :func:`save_model` and :func:`load_model`)."""
+
+    def save(self, path) -> None:
+        """Write the fitted model as versioned JSON, atomically (the old
+        file, if any, stays until the new one is complete); the body is
+        :meth:`to_dict`'s. See :func:`jointsom.io.save_model`."""
+        save_model(self, path)
+
+    @classmethod
+    def load(cls, path):
+        """Read a model written by :meth:`save`; every field is checked,
+        and a file holding another kind of model is refused."""
+        model = load_model(path)
+        if not isinstance(model, cls):
+            article = "an" if cls.__name__[0] in "AEIOU" else "a"
+            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not {article} {cls.__name__}.")
+        return model
 
 
 def save_model(model, path, *, metadata: dict | None = None) -> None:

@@ -23,7 +23,7 @@ from ._schema import typed as _typed
 from ._validation import UNIT_TOL, as_axis, as_quats, check_choice, check_float, check_int, one_quat, output_quats, output_rows
 from .base import BaseEstimator
 from .errors import InvalidParameterError, ModelFileError
-from .io import load_model, register_model, save_model
+from .io import SavedModel, register_model, save_model
 from .quat import X_AXIS, align_hemisphere
 from .som import QuaternionSOM
 
@@ -31,7 +31,7 @@ __all__ = ["LearnedConstraint"]
 
 
 @register_model
-class LearnedConstraint(BaseEstimator):
+class LearnedConstraint(SavedModel, BaseEstimator):
     """Valid orientations learned from samples: ``is_valid``, ``correct``
     onto the learned boundary, ``signed_distance``.
 
@@ -327,10 +327,6 @@ class LearnedConstraint(BaseEstimator):
         return self
 
     # -- files -----------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Write the fitted constraint as versioned JSON (samples, map,
-        parameters), atomically; see :func:`jointsom.io.save_model`."""
-        save_model(self, path)
 
     def save_with_source(self, path, source: dict) -> None:
         """:meth:`save` with metadata on where the data came from (files,
@@ -338,13 +334,6 @@ class LearnedConstraint(BaseEstimator):
         save_model(self, path, metadata=source)
         self.source_ = source
 
-    @classmethod
-    def load(cls, path) -> "LearnedConstraint":
-        """Read a model written by :meth:`save`; every field is checked."""
-        model = load_model(path)
-        if not isinstance(model, cls):
-            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a LearnedConstraint.")
-        return model
 
     def to_dict(self) -> dict:
         """The fitted constraint as a JSON-able dict: status, parameters,

@@ -33,7 +33,7 @@ from ._schema import typed as _typed
 from ._validation import as_axis, as_quats, check_choice, check_float, check_int, output_quats, output_rows
 from .base import BaseEstimator
 from .errors import InvalidParameterError, ModelFileError, NotFittedError
-from .io import load_model, register_model, save_model
+from .io import SavedModel, register_model
 from .quat import X_AXIS
 
 __all__ = ["SwingTwistLimit", "EulerBoxLimit", "LIMIT_TOL"]
@@ -281,7 +281,7 @@ def _smallest_ellipse(p):
 
 
 @register_model
-class SwingTwistLimit(BaseEstimator):
+class SwingTwistLimit(SavedModel, BaseEstimator):
     """A swing cone or ellipse plus a twist range about the bone, around the
     mean recorded rotation: the limit of PhysX's D6 joint and Jolt's
     ``SwingTwistConstraint``, fitted to recorded orientations.
@@ -638,18 +638,7 @@ class SwingTwistLimit(BaseEstimator):
         return {"swing": (a, b), "twist": (lo - m, hi + m)}
 
     # -- files --------------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Write the fitted limit as versioned JSON, atomically (see
-        :func:`jointsom.io.save_model`); the training rows are not stored."""
-        save_model(self, path)
 
-    @classmethod
-    def load(cls, path) -> "SwingTwistLimit":
-        """Read a limit written by :meth:`save`; every field is checked."""
-        model = load_model(path)
-        if not isinstance(model, cls):
-            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a SwingTwistLimit.")
-        return model
 
     def to_dict(self) -> dict:
         """The fitted limit as a JSON-able dict (parameters, centre, swing
@@ -775,7 +764,7 @@ def _as_angles(deg, order):
 
 
 @register_model
-class EulerBoxLimit(BaseEstimator):
+class EulerBoxLimit(SavedModel, BaseEstimator):
     """A minimum and maximum per Euler channel, in the joint's own channel
     order: Blender's *Limit Rotation* constraint, fitted to recorded
     orientations.
@@ -1009,18 +998,7 @@ class EulerBoxLimit(BaseEstimator):
                 "high": tuple(float(v) + m for v in self.high_deg_)}
 
     # -- files --------------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Write the fitted box as versioned JSON, atomically (see
-        :func:`jointsom.io.save_model`); the training rows are not stored."""
-        save_model(self, path)
 
-    @classmethod
-    def load(cls, path) -> "EulerBoxLimit":
-        """Read a box written by :meth:`save`; every field is checked."""
-        model = load_model(path)
-        if not isinstance(model, cls):
-            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not an EulerBoxLimit.")
-        return model
 
     def to_dict(self) -> dict:
         """The fitted box as a JSON-able dict (order, margin, each channel's

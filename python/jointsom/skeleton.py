@@ -219,8 +219,7 @@ def rotation_speed(q, frame_time: float, *, scalar_first: bool = False) -> np.nd
     q, _ = as_quats(q, scalar_first=scalar_first)
     if len(q) < 2:
         return np.zeros(0)
-    d = np.abs(np.einsum("ij,ij->i", q[1:], q[:-1]))
-    return np.degrees(2 * np.arccos(np.clip(d, -1.0, 1.0))) / frame_time
+    return np.degrees(_steps(q[1:], q[:-1])) / frame_time
 
 
 # -- fitting one joint (a picklable task, for any executor) -------------------------------

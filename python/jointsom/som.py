@@ -31,7 +31,7 @@ from ._validation import (
 )
 from .base import BaseEstimator
 from .errors import ModelFileError
-from .io import load_model, register_model, save_model
+from .io import SavedModel, register_model
 from .quat import align_hemisphere
 
 __all__ = ["QuaternionSOM", "SCHEDULE_FIELDS"]
@@ -72,7 +72,7 @@ class _Progress:
 
 
 @register_model
-class QuaternionSOM(BaseEstimator):
+class QuaternionSOM(SavedModel, BaseEstimator):
     """A Kohonen map trained on valid orientations; its winning prototype
     answers "nearest valid orientation" (Jenkins & Dacey).
 
@@ -324,19 +324,7 @@ class QuaternionSOM(BaseEstimator):
         return som.topographic_error(arr, strict)
 
     # -- files -----------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Write the model as versioned JSON (atomically: the old file, if
-        any, stays until the new one is complete); see
-        :func:`jointsom.io.save_model`."""
-        save_model(self, path)
 
-    @classmethod
-    def load(cls, path) -> "QuaternionSOM":
-        """Read a model written by :meth:`save`; every field is checked."""
-        model = load_model(path)
-        if not isinstance(model, cls):
-            raise ModelFileError(f"{path}: holds a {type(model).__name__}, not a QuaternionSOM.")
-        return model
 
     def to_dict(self) -> dict:
         """The fitted map as a JSON-able dict: its parameters (without

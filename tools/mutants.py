@@ -398,6 +398,13 @@ class Runner:
         return ok
 
 
+def only_skipped(log: str) -> bool:
+    """Whether pytest's summary line in ``log`` reports skipped tests and
+    none that ran."""
+    lines = [ln for ln in log.splitlines() if re.search(r"\b\d+ (passed|skipped|failed|xfailed|xpassed|errors?)\b.* in ", ln)]
+    return bool(lines) and "skipped" in lines[-1] and not re.search(r"\b\d+ (passed|failed|xfailed|xpassed)\b", lines[-1])
+
+
 def kill_status(rc: int | None, tool: str) -> str | None:
     """'killed', 'killed (timeout)', None (survived) or 'error: ...'."""
     if rc is None:
@@ -488,6 +495,9 @@ class Check:
             self.so.write_bytes(self.so_built)
         if not self.runner.baseline(key, pytest_cmd(found), label, env=env):
             return Outcome("error", "its tests fail unmutated", time.monotonic() - t0)
+        if only_skipped(self.runner.baselines[key][2].read_text(errors="replace")):
+            # (Tests of the shared motion data, in a clone without it.)
+            return Outcome("skipped", "its tests skip without the shared data", time.monotonic() - t0)
         log = self.runner.log(m.id + ("-pytest" if built else ""))
         if built:
             self.so.write_bytes(self.so_mutated)
@@ -601,7 +611,7 @@ class Check:
         if errors:
             line += f"; errors: {', '.join(errors)}"
         if skipped:
-            line += f"; skipped (CPU): {', '.join(skipped)}"
+            line += "; skipped: " + ", ".join(f"{i} ({self.results[i].detail})" for i in skipped)
         print(line, flush=True)
         return 0 if len(killed) == len(ran) else 1
 
